@@ -135,3 +135,16 @@ def test_profile_is_frozen():
     p = get_profile("zipwire-stiff-035")
     with pytest.raises(AttributeError):
         p.ea_n = 1.0  # type: ignore[misc]
+
+
+def test_rotation_turns_the_tip_curvature_out_of_the_plane():
+    from lumenforce.core.profiles import rotated_material
+
+    material = get_profile("stiff-035").case_fields()
+    table = np.array(material["rest_curvature"])
+    for rotation, factor in ((0.0, 1.0), (180.0, -1.0), (90.0, 0.0), (60.0, 0.5)):
+        turned = np.array(rotated_material(material, rotation)["rest_curvature"])
+        assert np.allclose(turned[:, 0], table[:, 0])
+        assert np.allclose(turned[:, 1], factor * table[:, 1], atol=1e-12)
+    straight = get_profile("coronary-straight-014").case_fields()
+    assert rotated_material(straight, 90.0) is straight

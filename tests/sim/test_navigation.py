@@ -45,6 +45,23 @@ def test_the_wire_is_in_equilibrium_with_the_wall_forces(pushed):
     assert np.allclose(clamp + wall_total, 0.0, atol=1e-5 * np.abs(wall_total).max())
 
 
+def test_past_a_limit_point_the_wire_snaps_to_a_true_equilibrium(monkeypatch):
+    # pushed with the tip to the image right, the wire buckles at the top of the descending
+    # aorta: Newton alone finds no nearby equilibrium, the proximal walk does
+    sim = GuidewireSimulator(PHANTOM, WIRE, NavigationSettings(mu=0.0))
+    walks = []
+    relax = sim._relax
+    monkeypatch.setattr(sim, "_relax", lambda *a: walks.append(1) or relax(*a))
+    for length in range(60, 101, 2):
+        sim.step(float(length), 0.0)
+    assert walks
+    state = sim.state
+    el = element_state(sim._model(state.insertion_mm, 0.0), state.xy, state.psi)
+    wall_total = state.point_force_n.sum(axis=0)
+    assert np.abs(wall_total).max() > 1e-3
+    assert np.allclose(el.force[0, :2] + wall_total, 0.0, atol=1e-5)  # the solver tolerance
+
+
 def test_the_wire_reaches_the_arch_and_pushes_on_the_phantom(pushed):
     sim, _ = pushed
     tip = sim.shape_world()[-1, 1:3]
@@ -72,3 +89,7 @@ def test_bad_commands_and_dead_ends_give_clear_errors():
     with pytest.raises(SimulationError, match="dead end"):
         dead_end.step(400.0, 0.0)  # the straight push ends in the left subclavian's tip
     assert np.all(np.isfinite(dead_end.state.xy))  # the last good state is kept
+    tip = dead_end.shape_world()[-1, 1:3]
+    assert which_vessel(PHANTOM, tip) == "lsa"
+    assert 200.0 < dead_end.state.insertion_mm < 400.0
+    dead_end.step(dead_end.state.insertion_mm - 10.0, 0.0)  # retracting is allowed

@@ -208,3 +208,14 @@ def test_bad_vessels_are_rejected():
         Phantom("p", (Vessel("w", v.centerline_mm, v.radius_mm, "x"),), "w", (0, 0), (1, 0))
     with pytest.raises(PhantomError, match="unit"):
         Phantom("p", (v,), "v", (0, 0), (2, 0))
+
+
+def test_closed_ends_are_the_branch_tips_and_the_aortic_root():
+    from lumenforce.sim.phantom import closed_ends
+
+    for name in ("aortic-arch", "bovine-arch"):
+        phantom = get_phantom(name)
+        ends = {vessel: point for vessel, point, _ in closed_ends(phantom)}
+        assert set(ends) == {"ascending-aorta", "rsa", "rcca", "lcca", "lsa"}
+        for vessel, point in ends.items():
+            assert np.allclose(point, phantom.vessel(vessel).centerline_mm[-1])

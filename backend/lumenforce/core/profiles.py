@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 from lumenforce.errors import LumenForceError
 
@@ -41,6 +42,17 @@ def rod_kga_n(e_nmm2: float, d_mm: float, nu: float = POISSON_RATIO,
               kappa: float = SHEAR_COEFF_CIRCLE) -> float:
     """Shear stiffness kappa*G*A of a solid round rod, G = E / (2 (1 + nu)) [N]."""
     return kappa * e_nmm2 / (2.0 * (1.0 + nu)) * math.pi * d_mm**2 / 4.0
+
+
+def rotated_material(material: dict[str, Any], rotation_deg: float) -> dict[str, Any]:
+    """The case fields of a wire turned by rotation_deg about its axis, seen in the image
+    plane: the angled tip's rest curvature projected into the plane, kappa0 * cos(rotation)
+    (0 deg: the tip bends as in the table; 180 deg: to the other side)."""
+    table = material.get("rest_curvature")
+    if not table:
+        return material
+    scale = math.cos(math.radians(rotation_deg))
+    return {**material, "rest_curvature": [[float(d), float(k) * scale] for d, k in table]}
 
 
 def tapered_core_ei(tip_core_mm: float, body_core_mm: float, taper_mm: float,

@@ -26,9 +26,10 @@ from ..core.fem.frame import BaseFrame
 from ..core.fem.mesh import BeamModel, build_model
 from ..core.fem.profile import ArcProfile
 from ..core.fem.start import hermite_resample
+from ..core.profiles import rotated_material
 from ..errors import LumenForceError
 from .distance_grid import DistanceGrid, distance_grid
-from .phantom import Phantom
+from .phantom import Phantom, closed_ends
 
 _GRIDS: dict[int, tuple[Phantom, DistanceGrid]] = {}
 
@@ -52,7 +53,9 @@ class SimulationError(LumenForceError):
 class NavigationSettings:
     """mu: Coulomb friction coefficient (hydrophilic wire ~0.05); penalty_n_mm: wall stiffness
     (N/mm: 0.5 N penetrates 0.005 mm) smoothed over onset_mm; slip_mm: friction
-    regularisation; element_mm: mesh size; substep_mm: largest insertion per equilibrium."""
+    regularisation; element_mm: mesh size; substep_mm: largest insertion per equilibrium;
+    relax_n_mm, relax_steps: the viscous pull (N/mm per node) and the step budget of the walk
+    past a limit point, where Newton alone finds no nearby equilibrium."""
 
     mu: float = 0.05
     penalty_n_mm: float = 100.0
@@ -61,7 +64,9 @@ class NavigationSettings:
     element_mm: float = 2.5
     substep_mm: float = 0.5
     max_iterations: int = 60
-    tolerance_n: float = 1e-7
+    tolerance_n: float = 1e-5
+    relax_n_mm: float = 0.2
+    relax_steps: int = 60
 
 
 @dataclass
@@ -81,15 +86,7 @@ class WireState:
     iterations: int = 0
 
 
-def _in_plane_curvature(table: list[list[float]] | None, rotation_deg: float
-                        ) -> np.ndarray | None:
-    if not table:
-        return None
-    arr = np.array(table, dtype=float)
-    arr[:, 1] *= math.cos(math.radians(rotation_deg))
-    return arr
-
-
+DEAD_END_MARGIN_MM = 1.0  # the tip this close to a closed end's cap counts as against it
 _FRACTIONS = (0.25, 0.5, 0.75)  # contact points inside each element (besides the nodes)
 
 
@@ -130,15 +127,16 @@ class GuidewireSimulator:
         kga = material.get("kga_N")
         self.kga_n = None if kga is None else float(kga)
         self.state = WireState(0.0, 0.0, np.zeros(1), np.zeros((1, 2)), np.zeros(1))
+        self._ends = closed_ends(phantom)
 
     # --- geometry ---------------------------------------------------------------------------
     def _model(self, length_mm: float, rotation_deg: float) -> BeamModel:
         n_el = max(2, math.ceil(length_mm / self.settings.element_mm))
         s = np.linspace(0.0, length_mm, n_el + 1)
         ei = ArcProfile.from_tip_table(np.array(self.material["ei_profile"], float), length_mm)
-        table = _in_plane_curvature(self.material.get("rest_curvature"), rotation_deg)
-        curvature = (ArcProfile.constant(0.0, length_mm) if table is None
-                     else ArcProfile.from_tip_table(table, length_mm))
+        table = rotated_material(self.material, rotation_deg).get("rest_curvature")
+        curvature = (ArcProfile.constant(0.0, length_mm) if not table
+                     else ArcProfile.from_tip_table(np.array(table, float), length_mm))
         return build_model(length_mm, s, ei, curvature, self.ea_n, self.kga_n)
 
     def _wall(self, local_xy: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -168,8 +166,20 @@ class GuidewireSimulator:
             length = start_mm + (insertion_mm - start_mm) * k / count
             rotation = start_deg + (rotation_deg - start_deg) * k / count
             state = self._advance(state, length, rotation, depth=0)
+            if length > self.state.insertion_mm:
+                self._check_dead_end(state)
             self.state = state
         return state
+
+    def _check_dead_end(self, state: WireState) -> None:
+        """Refuse a push that brings the tip against a vessel's closed end (the wire would
+        only buckle behind it): the last state stays, the error says where."""
+        tip = np.asarray(self.frame.point_to_world(*state.xy[-1]))
+        for vessel, end, radius in self._ends:
+            if np.hypot(*(tip - end)) <= radius + DEAD_END_MARGIN_MM:
+                raise SimulationError(
+                    f"dead end: the tip is against the closed end of the {vessel} at "
+                    f"{self.state.insertion_mm:.1f} mm insertion; retract or turn the tip")
 
     def _advance(self, state: WireState, length: float, rotation: float, depth: int
                  ) -> WireState:
@@ -215,41 +225,88 @@ class GuidewireSimulator:
             return WireState(0.0, rotation, np.zeros(1), np.zeros((1, 2)), np.zeros(1))
         model = self._model(length, rotation)
         xy, psi, previous = self._predict(state, model)
-        asm = BandedAssembler(model.n_nodes, np.array([0, 1, 2]))
-        cfg = self.settings
         prev_points = _contact_points(previous)
-        iterations = 0
-        for _ in range(cfg.max_iterations):
-            iterations += 1
-            el = element_state(model, xy, psi)
-            f_int = asm.vector(el.force)
-            points = _contact_points(xy)
-            force, stiffness, normals = self._contact(points, prev_points)
-            residual = f_int.copy()
-            n = model.n_nodes
-            node_force = _to_nodes(force, n)
-            residual[0::3] -= node_force[:, 0]
-            residual[1::3] -= node_force[:, 1]
-            residual[:3] = 0.0
-            if np.abs(residual).max() <= cfg.tolerance_n * max(1.0, np.abs(force).max()) + 1e-9:
-                break
-            band = asm.band(element_tangent(model, el))
-            self._add_contact_stiffness(band, stiffness, n)
-            rhs = np.asfortranarray(-residual[:, None])
-            delta = asm.solve(band, rhs, np.zeros(3))[:, 0]
-            if not np.all(np.isfinite(delta)):
-                raise SimulationError(f"equilibrium at insertion {length:.2f} mm diverged")
-            scale = min(1.0, 0.3 / max(np.abs(delta[2::3]).max(), 1e-12),
-                        1.0 / max(np.abs(delta).max(), 1e-12))
-            xy = xy + scale * delta.reshape(-1, 3)[:, :2]
-            psi = psi + scale * delta[2::3]
-        else:
-            raise SimulationError(f"no equilibrium found at insertion {length:.2f} mm, rotation "
-                                  f"{rotation:.1f} deg (the wire may be pushed into a dead end)")
+        try:
+            xy, psi, force, iterations = self._equilibrium(model, xy, psi, prev_points)
+        except SimulationError:
+            xy, psi, force, iterations = self._relax(model, xy, psi, prev_points)
+        points = _contact_points(xy)
+        _, normals, _ = self._wall(points)
         active = np.abs(force).sum(axis=1) > 0
         s_points = _contact_points(model.s_mm[:, None])[:, 0]
         return WireState(length, rotation, model.s_mm.copy(), xy, psi, s_points[active],
                          points[active], force[active], normals[active], iterations)
+
+    def _relax(self, model: BeamModel, xy: np.ndarray, psi: np.ndarray,
+               prev_points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+        """Equilibrium past a limit point (the wire snaps through, or buckles and slides on):
+        proximal steps, each an equilibrium with a viscous pull to the previous iterate, walk
+        the wire down its energy to the nearest stable state; the last, undamped solve makes
+        it an equilibrium with no viscous force left. The pull softens when the walk stalls
+        short of an equilibrium and stiffens when a step fails."""
+        cfg = self.settings
+        total, viscosity = 0, cfg.relax_n_mm
+        for _ in range(cfg.relax_steps):
+            anchor = (xy.copy(), psi.copy())
+            try:
+                xy, psi, _, iterations = self._equilibrium(model, xy, psi, prev_points,
+                                                           anchor, viscosity)
+            except SimulationError:
+                viscosity *= 4.0
+                continue
+            total += iterations
+            moved = max(np.abs(xy - anchor[0]).max(), np.abs(psi - anchor[1]).max())
+            if moved < 0.05:
+                try:
+                    xy, psi, force, iterations = self._equilibrium(model, xy, psi, prev_points)
+                    return xy, psi, force, total + iterations
+                except SimulationError:
+                    viscosity = max(viscosity * 0.25, 1e-4)
+        raise SimulationError(f"no equilibrium found at insertion {model.length_mm:.2f} mm "
+                              "(the wire may be pushed into a dead end)")
+
+    def _equilibrium(self, model: BeamModel, xy: np.ndarray, psi: np.ndarray,
+                     prev_points: np.ndarray,
+                     anchor: tuple[np.ndarray, np.ndarray] | None = None,
+                     viscosity_n_mm: float = 0.0
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+        """Newton on the nodal balance of internal and wall forces, from (xy, psi); with an
+        anchor, a viscous force viscosity_n_mm * (anchor - position) is added to every node
+        (a proximal step: solvable, it moves the wire a little down its energy)."""
+        cfg = self.settings
+        n = model.n_nodes
+        asm = BandedAssembler(n, np.array([0, 1, 2]))
+        viscous = np.zeros(3 * n)
+        if anchor is not None:
+            viscous[0::3] = viscous[1::3] = viscosity_n_mm
+            viscous[2::3] = viscosity_n_mm * cfg.element_mm**2
+        for iteration in range(1, cfg.max_iterations + 1):
+            el = element_state(model, xy, psi)
+            residual = asm.vector(el.force)
+            force, stiffness, _ = self._contact(_contact_points(xy), prev_points)
+            node_force = _to_nodes(force, n)
+            residual[0::3] -= node_force[:, 0]
+            residual[1::3] -= node_force[:, 1]
+            if anchor is not None:
+                offset = np.column_stack([xy - anchor[0], psi - anchor[1]]).ravel()
+                residual += viscous * offset
+            residual[:3] = 0.0
+            if np.abs(residual).max() <= cfg.tolerance_n * max(1.0, np.abs(force).max()) + 1e-9:
+                return xy, psi, force, iteration
+            band = asm.band(element_tangent(model, el))
+            self._add_contact_stiffness(band, stiffness, n)
+            band[0] += viscous
+            rhs = np.asfortranarray(-residual[:, None])
+            delta = asm.solve(band, rhs, np.zeros(3))[:, 0]
+            if not np.all(np.isfinite(delta)):
+                raise SimulationError(f"equilibrium at insertion {model.length_mm:.2f} mm "
+                                      "diverged")
+            scale = min(1.0, 0.3 / max(np.abs(delta[2::3]).max(), 1e-12),
+                        1.0 / max(np.abs(delta).max(), 1e-12))
+            xy = xy + scale * delta.reshape(-1, 3)[:, :2]
+            psi = psi + scale * delta[2::3]
+        raise SimulationError(f"no equilibrium found at insertion {model.length_mm:.2f} mm "
+                              "(the wire may be pushed into a dead end)")
 
     def _contact(self, points: np.ndarray, previous: np.ndarray
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -306,6 +306,26 @@ def which_vessel(phantom: Phantom, point_mm: np.ndarray) -> str | None:
     return best
 
 
+def closed_ends(phantom: Phantom) -> list[tuple[str, np.ndarray, float]]:
+    """(vessel, end point (2,), radius) of every vessel end that opens into no other vessel:
+    the capped ends of the branches and of the ascending aorta, where a wire can go no
+    further. The access end of the access vessel does not count."""
+    ends = []
+    for v in phantom.vessels:
+        end = v.centerline_mm[-1]
+        others = [o for o in phantom.vessels if o is not v]
+        if not any(_tube_sd(o, end[None, :])[0] < 0.0 for o in others):
+            ends.append((v.name, end.copy(), float(v.radius_mm[-1])))
+    return ends
+
+
+def vessels_containing(phantom: Phantom, point_mm: np.ndarray) -> list[str]:
+    """Names of every vessel whose lumen holds point_mm (2,): near an ostium, both the parent
+    and the branch."""
+    p = np.asarray(point_mm, dtype=np.float64).reshape(1, 2)
+    return [v.name for v in phantom.vessels if _tube_sd(v, p)[0] < 0.0]
+
+
 def lumen_mask(phantom: Phantom, mm_per_px: float, size_px: tuple[int, int] = (1080, 1920),
                origin_mm: tuple[float, float] = (0.0, 0.0)) -> np.ndarray:
     """uint8 (H, W): 255 where the pixel centre lies in the lumen. Pixel (row i, col j) has its
