@@ -70,14 +70,16 @@ def _branch(name: str, parent: Vessel, anchor_mm: tuple[float, float], radius_mm
     return Vessel(name, line, np.full(len(line), radius_mm), parent.name)
 
 
-_AORTA_CONTROL = [(236.0, 196.0), (237.0, 170.0), (236.0, 140.0), (232.0, 115.0), (222.0, 97.0),
-                  (204.0, 89.0), (186.0, 93.0), (174.0, 107.0), (169.0, 127.0), (169.0, 150.0),
-                  (171.0, 166.0)]
+_AORTA_CONTROL = [(236.0, 196.0), (237.0, 170.0), (236.0, 145.0), (232.0, 122.0), (224.0, 104.0),
+                  (211.0, 92.0), (196.0, 88.0), (183.0, 93.0), (173.0, 107.0), (169.0, 127.0),
+                  (169.0, 150.0), (171.0, 166.0)]
 _AORTA_RADII = (12.5, 13.0, 14.0, 15.0)
 _JUNCTION_Y = 118.0
-_RSA = [(166.0, 50.0), (145.0, 43.0), (115.0, 47.0), (85.0, 60.0)]
-_RCCA = [(179.0, 40.0), (183.0, 12.0)]
-_LSA = [(231.0, 70.0), (246.0, 54.0), (275.0, 45.0), (310.0, 50.0), (338.0, 63.0)]
+_BCT = [(181.0, 70.0), (178.0, 60.0), (176.0, 54.0)]
+_RSA = [(158.0, 60.0), (140.0, 58.0), (112.0, 56.0), (85.0, 62.0)]
+_RCCA = [(164.0, 36.0), (150.0, 12.0)]
+_LCCA = [(200.0, 66.0), (204.0, 40.0), (208.0, 12.0)]
+_LSA = [(220.0, 68.0), (230.0, 55.0), (260.0, 45.0), (300.0, 48.0), (338.0, 63.0)]
 
 
 def _access(desc: Vessel, name: str, vessels: tuple[Vessel, ...]) -> Phantom:
@@ -88,8 +90,7 @@ def _access(desc: Vessel, name: str, vessels: tuple[Vessel, ...]) -> Phantom:
 
 def _right_branches(arch: Vessel) -> tuple[Vessel, Vessel, Vessel]:
     """The brachiocephalic trunk from the arch top, splitting into the RSA and the RCCA."""
-    bct = _branch("bct", arch, (187.0, 80.0), 6.0, [(183.0, 72.0), (180.0, 62.0), (178.0, 54.0)],
-                  clearance_mm=1.0)
+    bct = _branch("bct", arch, (183.0, 80.0), 6.0, _BCT, clearance_mm=1.0)
     end = tuple(bct.centerline_mm[-7])
     return bct, _branch("rsa", bct, end, 4.5, _RSA), _branch("rcca", bct, end, 3.5, _RCCA)
 
@@ -98,9 +99,8 @@ def aortic_arch() -> Phantom:
     """Normal left arch: BCT (splitting into RSA and RCCA), LCCA and LSA from the arch top."""
     desc, arch, asc = _aorta(_AORTA_CONTROL, _JUNCTION_Y, _AORTA_RADII)
     bct, rsa, rcca = _right_branches(arch)
-    lcca = _branch("lcca", arch, (205.0, 76.0), 3.5, [(206.0, 68.0), (209.0, 40.0), (212.0, 12.0)],
-                   clearance_mm=1.0)
-    lsa = _branch("lsa", arch, (223.0, 86.0), 4.5, _LSA, clearance_mm=1.0)
+    lcca = _branch("lcca", arch, (199.0, 76.0), 3.5, _LCCA, clearance_mm=1.0)
+    lsa = _branch("lsa", arch, (216.0, 80.0), 4.5, _LSA, clearance_mm=1.0)
     return _access(desc, "aortic-arch", (desc, arch, asc, bct, rsa, rcca, lcca, lsa))
 
 
@@ -108,9 +108,9 @@ def bovine_arch() -> Phantom:
     """Bovine arch: the LCCA arises from the BCT instead of the arch."""
     desc, arch, asc = _aorta(_AORTA_CONTROL, _JUNCTION_Y, _AORTA_RADII)
     bct, rsa, rcca = _right_branches(arch)
-    lcca = _branch("lcca", bct, tuple(bct.centerline_mm[22]), 3.5,
-                   [(192.0, 70.0), (201.0, 58.0), (208.0, 38.0), (212.0, 12.0)])
-    lsa = _branch("lsa", arch, (223.0, 86.0), 4.5, _LSA, clearance_mm=1.0)
+    lcca = _branch("lcca", bct, tuple(bct.centerline_mm[14]), 3.5,
+                   [(189.0, 66.0), (196.0, 42.0), (206.0, 12.0)])
+    lsa = _branch("lsa", arch, (216.0, 80.0), 4.5, _LSA, clearance_mm=1.0)
     return _access(desc, "bovine-arch", (desc, arch, asc, bct, rsa, rcca, lcca, lsa))
 
 

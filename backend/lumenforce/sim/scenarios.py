@@ -2,9 +2,9 @@
 
 An operator only inserts, retracts and rotates the wire, watching the tip on the screen: the
 script reads the simulated tip's vessel and its distance to the target ostium to choose the
-next move, never to place the wire. Each script advances to the arch, turns the angled tip
-towards the target, advances while the tip engages the branch and, when the tip drops into a
-wrong branch (or the wire jams), pulls back to the arch and tries the next tip orientation.
+next move, never to place the wire. Each script follows a route of legs from vessel to vessel:
+it turns the angled tip for the leg, advances until the tip is in the leg's vessel (or under the
+next ostium) and, when the tip drops into a wrong branch or jams, pulls back and turns again.
 """
 
 from __future__ import annotations
@@ -19,11 +19,12 @@ import numpy as np
 from ..core.profiles import get_profile
 from ..errors import LumenForceError
 from .navigation import GuidewireSimulator, NavigationSettings, SimulationError, WireState
-from .phantom import which_vessel
+from .phantom import vessels_containing, which_vessel
 from .phantom_library import get_phantom
 
 AORTA = frozenset({"descending-aorta", "arch", "ascending-aorta"})
 WIRE_PROFILE = "stiff-035"
+COMMITTED_MM = 12.0  # a tip this far past a wrong branch's ostium has dropped into it
 
 
 class UnknownScenarioError(LumenForceError, KeyError):
@@ -34,22 +35,43 @@ class UnknownScenarioError(LumenForceError, KeyError):
 
 
 @dataclass(frozen=True)
+class Leg:
+    """One leg of a route: advance with the tip turned to one of rotations_deg (tried in
+    turn; 0: the tip's bend to the image right as the wire goes up, 180: to the left) until
+    the tip is depth_mm (straight line) past vessel's ostium or, when near_next_mm is set,
+    instead until it is that close to the next leg's ostium (where the operator turns the tip
+    into it)."""
+
+    vessel: str
+    rotations_deg: tuple[float, ...]
+    depth_mm: float = 15.0
+    near_next_mm: float | None = None
+
+
+@dataclass(frozen=True)
 class Scenario:
-    """A scripted cannulation. approach_mm: straight push that brings the tip into the arch;
-    rotations_deg: tip orientations tried in turn (0: tip to the image right, 180: left);
-    engage_mm: the tip this far (mm, straight line) past the target ostium counts as engaged;
-    passage: branches the wire may pass through on its way to the target; retract_mm: after a
-    miss the wire is pulled back to here (descending aorta, room to turn the tip)."""
+    """A scripted cannulation: a straight push of approach_mm brings the tip to the top of the
+    descending aorta, then the route's legs lead from vessel to vessel to the target (the
+    last leg's vessel); routes_by_phantom: other routes for phantoms whose branches differ
+    (the bovine arch's LCCA comes off the brachiocephalic trunk)."""
 
     name: str
-    phantom_name: str
     target_vessel: str
     description: str
-    approach_mm: float = 100.0
-    rotations_deg: tuple[float, ...] = (0.0,)
-    engage_mm: float = 15.0
-    passage: tuple[str, ...] = ()
-    retract_mm: float = 60.0
+    route: tuple[Leg, ...]
+    approach_mm: float = 80.0
+    phantom_name: str = "aortic-arch"
+    routes_by_phantom: Mapping[str, tuple[Leg, ...]] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        for route in (self.route, *self.routes_by_phantom.values()):
+            if not route or route[-1].vessel != self.target_vessel:
+                raise ValueError(f"scenario {self.name!r}: each route must end in "
+                                 f"{self.target_vessel!r}")
+
+    def route_for(self, phantom_name: str) -> tuple[Leg, ...]:
+        """The legs to follow in the phantom called phantom_name."""
+        return self.routes_by_phantom.get(phantom_name, self.route)
 
 
 @dataclass
@@ -65,32 +87,33 @@ class ScenarioResult:
     state: WireState | None = field(default=None, repr=False)
 
 
-_RIGHT = (180.0, 150.0, 120.0, 90.0)  # tip towards the patient's right, then straighter
-
 SCENARIOS: Mapping[str, Scenario] = MappingProxyType({
     "lsa": Scenario(
-        "lsa", "aortic-arch", "lsa",
-        "Left subclavian: push straight up the descending aorta with the tip turned to the "
-        "patient's left (image right); the wire rides the outer wall of the arch into the LSA.",
-        approach_mm=100.0, rotations_deg=(0.0, 90.0, 180.0), engage_mm=20.0),
+        "lsa", "lsa",
+        "Left subclavian: up the descending aorta with the tip half turned; the wire rides "
+        "the outer wall of the distal arch into the first ostium it meets, the LSA's.",
+        (Leg("lsa", (120.0, 90.0, 60.0), 20.0),)),
     "lcca": Scenario(
-        "lcca", "aortic-arch", "lcca",
-        "Left common carotid: advance to the arch top, turn the tip to the patient's right "
-        "(image left) so it passes the LSA ostium, advance to engage the LCCA; on a miss pull "
-        "back into the descending aorta and retry with a straighter tip.",
-        approach_mm=100.0, rotations_deg=_RIGHT, engage_mm=15.0),
+        "lcca", "lcca",
+        "Left common carotid: the tip turned to the patient's right (image left) so that it "
+        "passes under the LSA ostium along the arch roof; under the LCCA ostium the tip is "
+        "turned back up and the wire advanced into the LCCA.",
+        (Leg("arch", (180.0, 170.0), near_next_mm=8.0), Leg("lcca", (0.0, 40.0, 20.0))),
+        routes_by_phantom={"bovine-arch": (Leg("bct", (180.0, 170.0), 4.0),
+                                           Leg("lcca", (0.0, 30.0, 60.0)))}),
     "rcca": Scenario(
-        "rcca", "aortic-arch", "rcca",
-        "Right common carotid: as for the LCCA but on past it to the brachiocephalic trunk, "
-        "the tip turned up-left to follow the BCT into the RCCA.",
-        approach_mm=100.0, rotations_deg=_RIGHT, engage_mm=15.0, passage=("bct",)),
+        "rcca", "rcca",
+        "Right common carotid: the tip fully turned to the patient's right to pass the LSA "
+        "and LCCA along the arch roof into the brachiocephalic trunk; there the tip is turned "
+        "back up-right, away from the RSA, and the wire advanced into the RCCA.",
+        (Leg("bct", (180.0, 170.0), 16.0), Leg("rcca", (0.0, 30.0, 60.0)))),
     "rsa": Scenario(
-        "rsa", "aortic-arch", "rsa",
-        "Right subclavian: as for the RCCA, the tip turned to the patient's right at the BCT "
-        "bifurcation to drop into the RSA.",
-        approach_mm=100.0, rotations_deg=_RIGHT, engage_mm=15.0, passage=("bct",)),
+        "rsa", "rsa",
+        "Right subclavian: the tip fully turned to the patient's right to pass the LSA and "
+        "LCCA along the arch roof into the brachiocephalic trunk, then on with the tip to the "
+        "patient's right, which drops it into the RSA.",
+        (Leg("bct", (180.0, 170.0), 16.0), Leg("rsa", (180.0, 150.0), 15.0))),
 })
-REACHABLE = frozenset({"lsa"})  # the scripts that reach their target with this physics
 
 
 def get_scenario(name: str) -> Scenario:
@@ -105,13 +128,12 @@ def get_scenario(name: str) -> Scenario:
 class _Operator:
     """Issues small moves to the simulator and watches the tip after each."""
 
-    def __init__(self, sim: GuidewireSimulator, scenario: Scenario, insertion_step_mm: float,
+    def __init__(self, sim: GuidewireSimulator, insertion_step_mm: float,
                  rotation_step_deg: float, on_step: Callable[[WireState], None] | None) -> None:
-        self.sim, self.scenario = sim, scenario
+        self.sim = sim
         self.d_mm, self.d_deg = insertion_step_mm, rotation_step_deg
         self.on_step = on_step
         self.waypoints: list[tuple[float, float]] = []
-        self.ostium = sim.phantom.vessel(scenario.target_vessel).centerline_mm[0]
 
     @property
     def insertion(self) -> float:
@@ -121,10 +143,16 @@ class _Operator:
     def rotation(self) -> float:
         return self.sim.state.rotation_deg
 
-    def tip(self) -> tuple[str | None, float]:
-        """The tip's vessel and its distance (mm) to the target ostium."""
-        tip = self.sim.shape_world()[-1, 1:3]
-        return which_vessel(self.sim.phantom, tip), float(np.hypot(*(tip - self.ostium)))
+    def tip_mm(self) -> np.ndarray:
+        return self.sim.shape_world()[-1, 1:3]
+
+    def tip(self, vessel_name: str | None = None) -> tuple[str | None, float]:
+        """The tip's vessel and its distance (mm) to vessel_name's ostium (0 if None)."""
+        tip = self.tip_mm()
+        if vessel_name is None:
+            return which_vessel(self.sim.phantom, tip), 0.0
+        ostium = self.sim.phantom.vessel(vessel_name).centerline_mm[0]
+        return which_vessel(self.sim.phantom, tip), float(np.hypot(*(tip - ostium)))
 
     def _command(self, insertion_mm: float, rotation_deg: float) -> None:
         """One increment; when it jams, the part of it the wire made is recorded instead."""
@@ -152,16 +180,24 @@ class _Operator:
         for k in range(1, n + 1):
             self._command(l0 + (insertion_mm - l0) * k / n, r0 + (rotation_deg - r0) * k / n)
 
-    def advance(self, limit_mm: float) -> str:
-        """Advance until the tip engages the target ("engaged"), enters a vessel off the way
-        ("wrong:<vessel>") or the insertion reaches limit_mm ("limit")."""
-        allowed = AORTA | {self.scenario.target_vessel, *self.scenario.passage}
+    def advance(self, leg: Leg, allowed: frozenset[str], then: str | None,
+                limit_mm: float) -> str:
+        """Advance until the tip is leg.depth_mm into leg.vessel or already in the next leg's
+        vessel ("reached"), leaves the route's lumen ("wrong:<vessel>") or the insertion
+        reaches limit_mm ("limit")."""
         while self.insertion < limit_mm - 1e-9:
             self._command(min(self.insertion + self.d_mm, limit_mm), self.rotation)
-            vessel, distance = self.tip()
-            if vessel == self.scenario.target_vessel and distance >= self.scenario.engage_mm:
-                return "engaged"
-            if vessel not in allowed:
+            vessel, depth = self.tip(leg.vessel)
+            if then and vessel == then:
+                return "reached"
+            if leg.near_next_mm is None:
+                if vessel == leg.vessel and depth >= leg.depth_mm:
+                    return "reached"
+            elif then and self.tip(then)[1] <= leg.near_next_mm:
+                return "reached"
+            if vessel is None or (
+                    not allowed.intersection(vessels_containing(self.sim.phantom, self.tip_mm()))
+                    and self.tip(vessel)[1] >= COMMITTED_MM):
                 return f"wrong:{vessel}"
         return "limit"
 
@@ -181,27 +217,40 @@ def run_scenario(scenario: Scenario, simulator: GuidewireSimulator | None = None
     """Run the scenario's script on simulator (a fresh default one if None), calling
     on_step(state) after every increment; the insertion never exceeds max_insertion_mm."""
     sim = simulator or default_simulator(scenario)
-    op = _Operator(sim, scenario, insertion_step_mm, rotation_step_deg, on_step)
+    op = _Operator(sim, insertion_step_mm, rotation_step_deg, on_step)
     log: list[str] = []
-    try:
-        op.move(min(scenario.approach_mm, max_insertion_mm), scenario.rotations_deg[0])
+    route = scenario.route_for(sim.phantom.name)
+    try:  # the tip is turned before the wire enters (the approach is then a straight push)
+        op.move(0.0, route[0].rotations_deg[0])
+        op.move(min(scenario.approach_mm, max_insertion_mm), op.rotation)
     except SimulationError as exc:
         return ScenarioResult(False, op.waypoints, op.tip()[0], f"approach failed: {exc}",
                               sim.state)
-    for rotation in scenario.rotations_deg:
-        try:
-            if abs(rotation - op.rotation) > 1e-9:  # a miss: pull back, turn, re-advance
-                op.move(min(op.insertion, scenario.retract_mm), op.rotation)
+    allowed = set(AORTA)
+    for index, leg in enumerate(route):
+        then = route[index + 1].vessel if index + 1 < len(route) else None
+        allowed |= {leg.vessel} | ({then} if then else set())
+        leg_start_mm = op.insertion
+        outcome = "not tried"
+        for attempt, rotation in enumerate(leg.rotations_deg):
+            try:
+                if attempt:  # a miss: pull back to where the leg began, turn, re-advance
+                    op.move(min(op.insertion, leg_start_mm), op.rotation)
                 op.move(op.insertion, rotation)
-            outcome = op.advance(max_insertion_mm)
-        except SimulationError as exc:
-            outcome = f"jammed ({exc})"
-        log.append(f"{rotation:.0f} deg: {outcome}")
-        if outcome == "engaged":
-            vessel, distance = op.tip()
-            return ScenarioResult(True, op.waypoints, vessel,
-                                  f"tip {distance:.1f} mm into {scenario.target_vessel} at "
-                                  f"{op.insertion:.1f} mm, {rotation:.0f} deg; "
-                                  + "; ".join(log), sim.state)
-    return ScenarioResult(False, op.waypoints, op.tip()[0],
-                          f"{scenario.target_vessel} not reached: " + "; ".join(log), sim.state)
+                outcome = op.advance(leg, frozenset(allowed), then, max_insertion_mm)
+            except SimulationError as exc:
+                outcome = f"jammed ({exc})"
+            log.append(f"{leg.vessel} at {rotation:.0f} deg: {outcome}")
+            if outcome == "reached":
+                break
+        if outcome != "reached":
+            return ScenarioResult(False, op.waypoints, op.tip()[0],
+                                  f"{scenario.target_vessel} not reached: " + "; ".join(log),
+                                  sim.state)
+    vessel, depth = op.tip(scenario.target_vessel)
+    reached = vessel == scenario.target_vessel
+    return ScenarioResult(reached, op.waypoints, vessel,
+                          (f"tip {depth:.1f} mm into {scenario.target_vessel} at "
+                           f"{op.insertion:.1f} mm, {op.rotation:.0f} deg; " if reached else
+                           f"{scenario.target_vessel} not reached: ") + "; ".join(log),
+                          sim.state)
