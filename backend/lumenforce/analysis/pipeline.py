@@ -24,6 +24,7 @@ from ..core.model_prep import (
     contact_forces_world,
     shape_error,
 )
+from ..core.profiles import rotated_material
 from ..core.segmentation import segment_frame, vessel_boundary
 from ..core.segmentation.roadmap import clean_roadmap
 from ..core.segmentation.types import FrameSegmentation, SegmentationParams
@@ -52,6 +53,27 @@ class FrameResult:
     segmentation: FrameSegmentation | None = None
     shape_mm: np.ndarray | None = None
     message: str = ""
+
+
+PLAUSIBLE_RMSE_MM = 2.0  # a model shape farther than this from the measured one is suspect
+PULL_TOLERANCE_N = 2e-3  # a wall force more negative than this (the wall pulling) is no contact
+MAX_DROPPED = 4
+
+
+@dataclass
+class _Fit:
+    """One inverse solve: the result, per used contact its force (image frame), the used
+    contacts' indices into the measured ones, the model shape [s, x, y] (image frame), the
+    case, the shape errors against the measurement, and how many contacts were dropped."""
+
+    solved: dict[str, Any]
+    forces: list[dict[str, float]]
+    used: list[int]
+    world_shape: np.ndarray
+    case: dict[str, Any]
+    rmse_mm: float
+    maxe_mm: float
+    dropped: int
 
 
 class FrameAnalyzer:
@@ -105,7 +127,57 @@ class FrameAnalyzer:
             contacts.append(MeasuredContact(float(s_mm[c.index]), point, normal))
         return MeasuredWire(centerline, s_mm, tuple(contacts))
 
-    def analyze(self, frame_gray: np.ndarray, index: int, t_s: float) -> FrameResult:
+    def _solve(self, measured: MeasuredWire, material: dict[str, Any]) -> _Fit:
+        """The inverse solve on the physical branch: warm from the previous frame when that
+        gives a plausible fit (no wall pulling on the wire, the model shape on the measured
+        one), else from the geometric start; the better of the two otherwise."""
+        starts = [self._previous, None] if self._previous is not None else [None]
+        best: _Fit | None = None
+        error: ConvergenceError | None = None
+        for start in starts:
+            try:
+                fit = self._fit(measured, material, start)
+            except ConvergenceError as exc:
+                error = exc
+                continue
+            if not fit.dropped and fit.rmse_mm <= PLAUSIBLE_RMSE_MM:
+                return fit
+            if best is None or (fit.dropped, fit.rmse_mm) < (best.dropped, best.rmse_mm):
+                best = fit
+        if best is None:
+            assert error is not None
+            raise error
+        return best
+
+    def _fit(self, measured: MeasuredWire, material: dict[str, Any],
+             start: dict[str, Any] | None) -> _Fit:
+        """Solve with the measured contacts; a wall cannot pull, so while some contact's
+        normal force is below -PULL_TOLERANCE_N the most negative one is dropped (it was not
+        touching: a corner or a wire only grazing the wall) and the rest re-solved."""
+        keep = list(range(len(measured.contacts)))
+        dropped = 0
+        while True:
+            subset = replace(measured, contacts=tuple(measured.contacts[i] for i in keep))
+            case, frame, used_subset = build_case(subset, material, self.kind, start)
+            solved = solve_case(case)
+            solved.pop("initial", None)
+            forces = contact_forces_world(solved, frame, subset, used_subset, self.kind)
+            used = [keep[i] for i in used_subset]
+            pulling = [k for k, f in enumerate(forces) if f["fn_N"] < -PULL_TOLERANCE_N]
+            if self.kind != "wall" or not pulling or dropped >= MAX_DROPPED:
+                world = np.asarray(result_to_world(solved, frame)["shape"])
+                rmse, maxe = shape_error(measured, world)
+                return _Fit(solved, forces, used, world, case, rmse, maxe,
+                            dropped + len(pulling))
+            worst = min(pulling, key=lambda k: forces[k]["fn_N"])
+            keep.remove(used[worst])
+            dropped += 1
+            start = solved
+
+    def analyze(self, frame_gray: np.ndarray, index: int, t_s: float,
+                rotation_deg: float | None = None) -> FrameResult:
+        """Segment and solve one frame; rotation_deg: the robot's measured rotation of the wire
+        then (turns the angled tip's rest curvature), None: the tip as in its profile."""
         t0 = time.perf_counter()
         image = self.calibration.undistort_image(frame_gray)
         seg = segment_frame(image, self.boundary, self.base_px, self.params)
@@ -120,18 +192,18 @@ class FrameAnalyzer:
         result.length_mm = measured.length_mm
         result.tip_mm = (float(measured.centerline_mm[-1, 0]),
                          float(measured.centerline_mm[-1, 1]))
-        case, frame, used = build_case(measured, self.material, self.kind, self._previous)
+        material = (self.material if rotation_deg is None
+                    else rotated_material(self.material, rotation_deg))
         try:
-            solved = solve_case(case)
+            fit = self._solve(measured, material)
         except ConvergenceError as exc:
             result.status, result.message = "no_convergence", str(exc)
             self._previous = None
             self.tracker.update(np.zeros(0), np.zeros((0, 2)))
             result.seconds = time.perf_counter() - t0
             return result
-        solved.pop("initial", None)
+        solved, forces, used, world = fit.solved, fit.forces, fit.used, fit.world_shape
         self._previous = solved
-        forces = contact_forces_world(solved, frame, measured, used, self.kind)
         walls = np.array([self.plane.points_to_mm(
             np.asarray(seg.contacts[i].wall_px, float)[None, :])[0] for i in used]).reshape(-1, 2)
         ids = self.tracker.update(np.array([f["s_mm"] for f in forces]), walls)
@@ -139,13 +211,12 @@ class FrameAnalyzer:
         for force, contact_id, i in zip(forces, ids, used, strict=True):
             contacts.append({**force, "contact_id": contact_id,
                              "point_px": np.asarray(seg.contacts[i].point_px, float)})
-        world = np.asarray(result_to_world(solved, frame)["shape"])
         result.contacts = contacts
         result.shape_mm = world[:, :3]
         result.max_f_N = max((f["f_N"] for f in contacts), default=0.0)
         result.max_stress_MPa = float(solved["max_stress_MPa"])
-        result.shape_rmse_mm, result.shape_maxe_mm = shape_error(measured, world)
-        deflections = contact_deflections(case)
+        result.shape_rmse_mm, result.shape_maxe_mm = fit.rmse_mm, fit.maxe_mm
+        deflections = contact_deflections(fit.case)
         result.deflection_mm = float(deflections.mean()) if len(deflections) else math.nan
         result.seconds = time.perf_counter() - t0
         return result

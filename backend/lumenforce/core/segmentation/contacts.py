@@ -16,6 +16,9 @@ WALL_FIT_PX = 6.0  # radius of the boundary points fitted with the local wall
 SMOOTH_SAMPLES = 5  # moving average of the distance profile of a run
 PROMINENCE_PX = 0.3  # a run is split between minima deeper than this (px)
 FIT_HALF_PX = 10.0  # half width of the parabola fitted around the closest approach (px)
+TIP_ZONE_PX = 6.0  # a contact run ending this close to the tip already holds the tip
+TIP_ALLOWANCE_PX = 1.5  # extra contact distance of the tip: the blur rounds it off short
+MIN_SEPARATION_PX = 3.0  # contacts closer along the wire are one (the closer to the wall)
 CROSSING_PX = 0.5  # a run whose side of the wall goes beyond this both ways is a crossing
 _SAME_WALL = 0.5  # cosine between lumen sides of points of the same wall
 
@@ -128,17 +131,17 @@ def _wall_at(boundary: VesselBoundary, i: int, point: np.ndarray) -> tuple[np.nd
 def find_contacts(centerline: Centerline, boundary: VesselBoundary,
                   params: SegmentationParams) -> tuple[ImageContact, ...]:
     """Contacts of a centerline with the boundary: runs of samples within contact_distance_px
-    of the nearest boundary point, split by wall side and between separate minima, dropped
-    when closest within BASE_MARGIN_PX of the base or crossing the wall (where the wire
-    enters the vessel). Each gives its sample of closest approach, the facing point of the
-    locally fitted wall (wall_px), the wall's unit normal towards the wire and the distance
-    (px) along it."""
+    of the nearest boundary point (a tip up to TIP_ALLOWANCE_PX farther is a contact too),
+    split by wall side and between separate minima, dropped when closest within
+    BASE_MARGIN_PX of the base or crossing the wall (where the wire enters the vessel). Each
+    gives its sample of closest approach, the facing point of the locally fitted wall
+    (wall_px), the wall's unit normal towards the wire and the distance (px) along it."""
     pts, s = centerline.points_px, centerline.s_px
     if not centerline.found or len(pts) == 0 or len(boundary.points_px) == 0:
         return ()
     approx = map_coordinates(boundary.distance_px, [pts[:, 1], pts[:, 0]], order=1,
                              mode="nearest")
-    candidate = np.flatnonzero(approx < params.contact_distance_px + 2.0)
+    candidate = np.flatnonzero(approx < params.contact_distance_px + TIP_ALLOWANCE_PX + 2.0)
     if len(candidate) == 0:
         return ()
     d, near = _nearest_edges(pts[candidate], boundary)
@@ -152,6 +155,10 @@ def find_contacts(centerline: Centerline, boundary: VesselBoundary,
     side = np.sign(tangent[:, 0] * toward[:, 1] - tangent[:, 1] * toward[:, 0])
     contacts = []
     runs = [run[np.isfinite(dist[run])] for run in _runs(flags)]
+    tip = len(pts) - 1
+    tip_zone = s >= s[-1] - TIP_ZONE_PX
+    if not flags[tip_zone].any() and dist[tip] < params.contact_distance_px + TIP_ALLOWANCE_PX:
+        runs.append(np.array([tip]))  # the tip against the wall, short of the blur
     runs = [r for r in runs if len(r) and not _crosses(pts[r], nearest[r], boundary)]
     for run in (part for r in runs for wall in _split_sides(r, side[r])
                 for part in _split_minima(wall, dist[wall])):
@@ -168,4 +175,18 @@ def find_contacts(centerline: Centerline, boundary: VesselBoundary,
         contacts.append(ImageContact(index=k, s_px=float(s[k]), point_px=pts[k].copy(),
                                      wall_px=pts[k] - offset * normal, normal=normal,
                                      distance_px=offset))
-    return tuple(contacts)
+    return _separated(contacts)
+
+
+def _separated(contacts: list[ImageContact]) -> tuple[ImageContact, ...]:
+    """Of contacts closer than MIN_SEPARATION_PX along the wire, the one closest to its wall:
+    where the wire passes an ostium's corner, the run splits between the corner's two walls
+    at one point, and two opposed reactions there would cancel to anything."""
+    kept: list[ImageContact] = []
+    for c in sorted(contacts, key=lambda c: c.s_px):
+        if kept and c.s_px - kept[-1].s_px < MIN_SEPARATION_PX:
+            if c.distance_px < kept[-1].distance_px:
+                kept[-1] = c
+            continue
+        kept.append(c)
+    return tuple(kept)
