@@ -160,6 +160,23 @@ def simulate(
 
 
 @app.command()
+def compare(
+    truth: Annotated[Path, typer.Argument(help="Ground-truth contacts (truth_contacts.csv).")],
+    estimate: Annotated[Path, typer.Argument(help="Estimated contacts (contacts.csv).")],
+    match_mm: Annotated[float, typer.Option(help="Largest truth-estimate distance of a match "
+                                            "(mm).")] = 3.0,
+) -> None:
+    """Estimated contact forces against a simulated trial's ground truth: the normal-force
+    error over matched contacts and where the two force maps peak (JSON on stdout)."""
+    from .analysis.compare import compare_contacts, read_contacts
+
+    if match_mm <= 0:
+        raise UsageFailure(f"--match-mm must be > 0, got {match_mm}")
+    result = compare_contacts(read_contacts(truth), read_contacts(estimate), match_mm)
+    typer.echo(json.dumps(result.as_dict(), indent=1))
+
+
+@app.command()
 def profiles() -> None:
     """List the built-in guidewire profiles."""
     from .core.profiles import PROFILES

@@ -1,4 +1,5 @@
-"""`lumenforce simulate`: a recorded twin trial that `lumenforce analyze` accepts as it is."""
+"""`lumenforce simulate`: a recorded twin trial that `lumenforce analyze` accepts as it is, and
+whose analysis recovers the simulator's contact forces (the end-to-end target)."""
 
 import csv
 import json
@@ -17,7 +18,7 @@ from lumenforce.analysis.outputs import CONTACT_COLUMNS
 def trial(tmp_path_factory):
     out = tmp_path_factory.mktemp("twin")
     proc = subprocess.run([sys.executable, "-m", "lumenforce", "simulate", "--phantom",
-                           "aortic-arch", "--scenario", "lsa", "--out", str(out)],
+                           "aortic-arch", "--scenario", "rcca", "--out", str(out)],
                           capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr
     return out
@@ -32,7 +33,17 @@ def test_the_trial_files_are_written_and_consistent(trial):
     times = np.array([f["t_s"] for f in frames])
     assert np.allclose(np.diff(times), 1 / 30.0)
     insertion = np.array([f["insertion_mm"] for f in frames])
-    assert np.all(np.diff(insertion) >= -1e-9)  # the LSA script only advances
+    assert np.abs(np.diff(insertion)).max() <= 15.0 / 30 + 1e-9  # 15 mm/s at 30 FPS
+    rotation = np.array([f["rotation_deg"] for f in frames])
+    with (trial / "robot.csv").open() as f:
+        robot = list(csv.DictReader(f))
+    track_t = np.array([float(r["t_s"]) for r in robot])
+    assert np.all(np.diff(track_t) >= 0)
+    # the telemetry gives each frame's insertion and rotation
+    assert np.allclose(np.interp(times, track_t, [float(r["insertion_mm"]) for r in robot]),
+                       insertion, atol=15.0 / 30)
+    assert np.allclose(np.interp(times, track_t, [float(r["rotation_deg"]) for r in robot]),
+                       rotation, atol=90.0 / 30)
     with (trial / "truth_contacts.csv").open() as f:
         reader = csv.DictReader(f)
         assert tuple(reader.fieldnames) == CONTACT_COLUMNS
@@ -54,8 +65,22 @@ def test_analyze_accepts_the_trial_as_it_is(trial):
     assert proc.returncode == 0, proc.stderr
     with (trial / "analysis" / "frames.csv").open() as f:
         statuses = [r["status"] for r in csv.DictReader(f)]
-    # the wire reaches the analysis window's base after a few frames, then is tracked
-    assert statuses.count("ok") > 0.9 * len(statuses)
+    truth = json.loads((trial / "truth_shapes.json").read_text())
+    inside = [f["insertion_mm"] > truth["base_offset_mm"] + 5.0 for f in truth["frames"]]
+    # once the wire is 5 mm past the analysis window's base it is tracked in every frame
+    tracked = [status for status, past in zip(statuses, inside, strict=True) if past]
+    assert len(tracked) > 300 and tracked.count("ok") >= 0.98 * len(tracked)
+    proc = subprocess.run([sys.executable, "-m", "lumenforce", "compare",
+                           str(trial / "truth_contacts.csv"),
+                           str(trial / "analysis" / "contacts.csv")],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    result = json.loads(proc.stdout)
+    # the issue's end-to-end target: normal forces within 10 % (median over matched contacts)
+    # and the force map's maximum at the same place on the wall (within 5 mm)
+    assert result["matched"] > 0.8 * result["truth"] > 100
+    assert result["median_rel_error"] <= 0.10
+    assert result["max_distance_mm"] <= 5.0
 
 
 def test_unknown_names_exit_2_naming_them(tmp_path):

@@ -225,6 +225,18 @@ class ModelConfig(_Section):
     elements: int | None = Field(default=None, ge=1, le=MAX_ELEMENTS)
 
 
+class RobotConfig(_Section):
+    """telemetry: the robot's robot.csv for this video (its rotation turns the angled tip's
+    rest curvature frame by frame); none: the tip is taken as in its profile (0 deg)."""
+
+    telemetry: Path | None = None
+
+    @field_validator("telemetry", mode="before")
+    @classmethod
+    def _telemetry(cls, v: Any, info: ValidationInfo) -> Any:
+        return None if v is None else _resolve(v, info, "a robot.csv path")
+
+
 class VideoConfig(_Section):
     """Optional frame rate [1/s] for a PNG folder (or a video that reports none)."""
 
@@ -240,6 +252,7 @@ class TrialConfig(_Section):
     segmentation: SegmentationConfig = Field(default_factory=SegmentationConfig)
     model: ModelConfig = Field(default_factory=ModelConfig)
     video: VideoConfig = Field(default_factory=VideoConfig)
+    robot: RobotConfig = Field(default_factory=RobotConfig)
     _source: str = PrivateAttr("<config>")
 
     @property
@@ -322,8 +335,9 @@ def load_trial_config(path: str | Path) -> TrialConfig:
 
 def trial_toml(mm_per_px: float, base_px: tuple[float, float], profile: str = "stiff-035",
                roadmap: str = "first_frame", contact: str = "wall", diameter_mm: float = 0.89,
-               header: str = "") -> str:
+               header: str = "", telemetry: str | None = None) -> str:
     """The text of a TRIAL.toml with a scale calibration (what simulate and tests write)."""
+    robot = "" if telemetry is None else f'[robot]\ntelemetry = "{telemetry}"\n'
     return f"""{header}[calibration]
 mm_per_px = {mm_per_px}
 [base]
@@ -338,4 +352,4 @@ contact_distance_px = 3.0
 roadmap = "{roadmap}"
 [model]
 contact = "{contact}"
-"""
+{robot}"""

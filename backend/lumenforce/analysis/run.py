@@ -17,6 +17,7 @@ from .config import TrialConfig, load_trial_config
 from .outputs import CONTACT_COLUMNS, FRAME_COLUMNS, CsvLog, write_summary
 from .overlay import OverlayWriter
 from .pipeline import FrameAnalyzer, FrameResult
+from .telemetry import load_robot_track
 from .video import FrameSizeError, VideoError, open_frames, read_image_gray
 
 
@@ -69,6 +70,8 @@ def analyze_video(video: Path, config_path: Path, out_dir: Path, overlay: Path |
     material = config.guidewire_case_fields()
     if config.model.elements is not None:
         material["elements"] = config.model.elements
+    track = (load_robot_track(config.robot.telemetry) if config.robot.telemetry is not None
+             else None)
     analyzer = FrameAnalyzer(roadmap, calibration, np.asarray(config.base.point_px, float),
                              material, seg.params(), config.model.contact)
     if analyzer.roadmap_has_wire:
@@ -97,7 +100,8 @@ def analyze_video(video: Path, config_path: Path, out_dir: Path, overlay: Path |
             except VideoError as exc:
                 failure = exc
                 break
-            result = analyzer.analyze(gray, index, t_s)
+            result = analyzer.analyze(gray, index, t_s, None if track is None
+                                      else track.rotation_at(t_s))
             frames_log.write(_frame_row(result))
             for row in _contact_rows(result):
                 contacts_log.write(row)

@@ -13,6 +13,7 @@ import numpy as np
 
 from ..analysis.config import trial_toml
 from ..analysis.outputs import CONTACT_COLUMNS, CsvLog
+from ..analysis.telemetry import ROBOT_COLUMNS
 from ..core.profiles import get_profile
 from ..core.tracking import ContactTracker
 from ..devices.sim_ft import SimulatedForceSensor
@@ -57,6 +58,7 @@ def simulate_trial(phantom_name: str, scenario_name: str, out_dir: Path, *, fps:
         raise TrialWriteError(f"{out_dir / 'roadmap.png'}: cannot be written")
     (out_dir / "trial.toml").write_text(trial_toml(
         mm_per_px, (float(base_px[0]), float(base_px[1])), profile, roadmap="roadmap.png",
+        telemetry="robot.csv",
         header="# written by lumenforce simulate: analyse with\n"
                "#   lumenforce analyze video.mp4 --config trial.toml --out analysis\n"))
     video = cv2.VideoWriter(str(out_dir / "video.mp4"), cv2.VideoWriter.fourcc(*"mp4v"), fps,
@@ -69,13 +71,19 @@ def simulate_trial(phantom_name: str, scenario_name: str, out_dir: Path, *, fps:
     resultant = {"now": np.zeros(6)}
     sensor = SimulatedForceSensor(lambda t: tuple(resultant["now"]), seed=seed)
     with CsvLog(out_dir / "truth_contacts.csv", CONTACT_COLUMNS) as truth_log, \
-            CsvLog(out_dir / "resultant.csv", RESULTANT_COLUMNS) as ft_log:
+            CsvLog(out_dir / "resultant.csv", RESULTANT_COLUMNS) as ft_log, \
+            CsvLog(out_dir / "robot.csv", ROBOT_COLUMNS) as robot_log:
+        robot_log.write(dict.fromkeys(ROBOT_COLUMNS, 0.0))
 
         def record(state: WireState) -> None:
             dt = (abs(state.insertion_mm - clock["insertion"]) / insertion_mm_s
                   + abs(state.rotation_deg - clock["rotation"]) / rotation_deg_s)
+            speed = ((state.insertion_mm - clock["insertion"]) / dt if dt > 0 else 0.0,
+                     (state.rotation_deg - clock["rotation"]) / dt if dt > 0 else 0.0)
             clock["insertion"], clock["rotation"] = state.insertion_mm, state.rotation_deg
             clock["t"] += dt
+            robot_log.write(dict(zip(ROBOT_COLUMNS, (clock["t"], state.insertion_mm,
+                                                     state.rotation_deg, *speed), strict=True)))
             fx, fy, tz = sim.resultant_on_phantom(state)
             resultant["now"] = np.array([fx, fy, 0.0, 0.0, 0.0, tz])
             sensor.advance_to(clock["t"])
@@ -106,7 +114,9 @@ def simulate_trial(phantom_name: str, scenario_name: str, out_dir: Path, *, fps:
             clock["frame"] += 1
 
         try:
-            result = run_scenario(scenario, sim, on_step=record)
+            result = run_scenario(scenario, sim, on_step=record,
+                                  insertion_step_mm=insertion_mm_s / fps,
+                                  rotation_step_deg=rotation_deg_s / fps)
         finally:
             video.release()
     (out_dir / "truth_shapes.json").write_text(json.dumps(

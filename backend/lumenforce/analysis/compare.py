@@ -1,0 +1,108 @@
+"""Estimated contact forces against a ground truth (a simulated trial's truth_contacts.csv):
+contacts matched frame by frame by position, the relative error of their normal forces, and
+how far apart the two force maps have their maximum."""
+
+from __future__ import annotations
+
+import csv
+import math
+from collections import defaultdict
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+from ..errors import LumenForceError
+
+MATCH_MM = 3.0  # a truth and an estimated contact closer than this in one frame are one
+MIN_TRUTH_N = 1e-3  # truth contacts weaker than this are below what an image can show
+
+
+class CompareError(LumenForceError, ValueError):
+    """A contacts file that cannot be compared; the message names the file and the row."""
+
+
+@dataclass(frozen=True)
+class Comparison:
+    """truth: truth contacts (>= min_truth_n); matched: of them, with an estimate within
+    match_mm; median_rel_error / p90_rel_error: of |fn_est - fn_true| / fn_true over the
+    matched; median_signed_error: the bias; truth_max / estimate_max: (frame, x_mm, y_mm, f_N)
+    of the strongest contact in each (the force map's maximum); max_distance_mm between them."""
+
+    truth: int
+    matched: int
+    median_rel_error: float
+    p90_rel_error: float
+    median_signed_error: float
+    truth_max: tuple[int, float, float, float]
+    estimate_max: tuple[int, float, float, float]
+    max_distance_mm: float
+
+    def as_dict(self) -> dict[str, Any]:
+        return {k: getattr(self, k) for k in self.__dataclass_fields__}
+
+
+def read_contacts(path: Path) -> list[dict[str, float]]:
+    """The rows of a contacts.csv (frame, x_mm, y_mm, fn_N, f_N as numbers)."""
+    rows = []
+    try:
+        with path.open(newline="") as f:
+            reader = csv.DictReader(f)
+            for line, row in enumerate(reader, start=2):
+                try:
+                    rows.append({"frame": int(row["frame"]), **{
+                        k: float(row[k]) for k in ("x_mm", "y_mm", "fn_N", "f_N")}})
+                except (KeyError, TypeError, ValueError):
+                    raise CompareError(f"{path}, line {line}: needs numeric frame, x_mm, y_mm, "
+                                       "fn_N and f_N") from None
+    except OSError as exc:
+        raise CompareError(f"{path}: cannot be read ({exc.strerror or exc})") from None
+    return rows
+
+
+def _by_frame(rows: Iterable[Mapping[str, float]]) -> dict[int, list[Mapping[str, float]]]:
+    out: dict[int, list[Mapping[str, float]]] = defaultdict(list)
+    for r in rows:
+        out[int(r["frame"])].append(r)
+    return out
+
+
+def _strongest(rows: list[Mapping[str, float]]) -> tuple[int, float, float, float]:
+    if not rows:
+        return (-1, math.nan, math.nan, math.nan)
+    r = max(rows, key=lambda r: r["f_N"])
+    return (int(r["frame"]), float(r["x_mm"]), float(r["y_mm"]), float(r["f_N"]))
+
+
+def compare_contacts(truth_rows: Sequence[Mapping[str, float]],
+                     estimate_rows: Sequence[Mapping[str, float]], match_mm: float = MATCH_MM,
+                     min_truth_n: float = MIN_TRUTH_N) -> Comparison:
+    """Match each frame's truth contacts to its estimates (one to one, nearest first, within
+    match_mm) and compare their normal forces."""
+    truth = [r for r in truth_rows if r["fn_N"] >= min_truth_n]
+    estimates = _by_frame(estimate_rows)
+    errors = []
+    for frame, rows in _by_frame(truth).items():
+        found = estimates.get(frame, [])
+        if not found:
+            continue
+        t = np.array([[r["x_mm"], r["y_mm"]] for r in rows])
+        e = np.array([[r["x_mm"], r["y_mm"]] for r in found])
+        distance = np.hypot(*(t[:, None, :] - e[None, :, :]).transpose(2, 0, 1))
+        ti, ei = linear_sum_assignment(distance)
+        for i, j in zip(ti, ei, strict=True):
+            if distance[i, j] <= match_mm:
+                errors.append((found[j]["fn_N"] - rows[i]["fn_N"]) / rows[i]["fn_N"])
+    err = np.array(errors)
+    truth_max, estimate_max = _strongest(truth), _strongest(list(estimate_rows))
+    return Comparison(
+        truth=len(truth), matched=len(err),
+        median_rel_error=float(np.median(np.abs(err))) if len(err) else math.nan,
+        p90_rel_error=float(np.percentile(np.abs(err), 90)) if len(err) else math.nan,
+        median_signed_error=float(np.median(err)) if len(err) else math.nan,
+        truth_max=truth_max, estimate_max=estimate_max,
+        max_distance_mm=float(math.hypot(truth_max[1] - estimate_max[1],
+                                         truth_max[2] - estimate_max[2])))
