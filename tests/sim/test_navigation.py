@@ -93,3 +93,38 @@ def test_bad_commands_and_dead_ends_give_clear_errors():
     assert which_vessel(PHANTOM, tip) == "lsa"
     assert 200.0 < dead_end.state.insertion_mm < 400.0
     dead_end.step(dead_end.state.insertion_mm - 10.0, 0.0)  # retracting is allowed
+
+
+def _total_potential(sim, model, xy, psi):
+    """Strain energy plus the wall penalty's potential (its force integrated over the depth,
+    numerically): what a frictionless quasi-static equilibrium must minimise."""
+    from lumenforce.sim.navigation import _contact_points
+
+    cfg = sim.settings
+    strain = element_state(model, xy, psi).energy_nmm.sum()
+    depth, _, _ = sim._wall(_contact_points(xy))
+    z = np.linspace(-12.0, max(12.0, depth.max() / cfg.onset_mm), 200001)
+    softplus = np.logaddexp(0.0, z)
+    table = np.concatenate([[0.0], np.cumsum(0.5 * (softplus[1:] + softplus[:-1]) * np.diff(z))])
+    penalty = cfg.penalty_n_mm * cfg.onset_mm**2 * np.interp(depth / cfg.onset_mm, z, table)
+    return strain + penalty[depth / cfg.onset_mm > -12.0].sum()
+
+
+def test_a_frictionless_equilibrium_is_a_minimum_of_the_total_potential():
+    sim = GuidewireSimulator(PHANTOM, WIRE, NavigationSettings(mu=0.0))
+    for length in range(10, 141, 10):
+        sim.step(float(length), 0.0)
+    state = sim.state
+    assert len(state.point_force_n)  # the wire leans on the wall
+    model = sim._model(state.insertion_mm, 0.0)
+    base = _total_potential(sim, model, state.xy, state.psi)
+    rng = np.random.default_rng(3)
+    for _ in range(5):
+        v = rng.normal(size=(len(state.psi), 3))
+        v[0] = 0.0  # the clamp
+        eps = 1e-3
+        up = _total_potential(sim, model, state.xy + eps * v[:, :2], state.psi + eps * v[:, 2])
+        down = _total_potential(sim, model, state.xy - eps * v[:, :2], state.psi - eps * v[:, 2])
+        # stationary (no first-order change) and stable (the second-order change is positive)
+        assert up - base > 0 and down - base > 0
+        assert abs(up - down) < 0.05 * (up + down - 2 * base)
