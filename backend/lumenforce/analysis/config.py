@@ -301,6 +301,15 @@ def _dotted(loc: tuple) -> str:
     return out
 
 
+def describe_validation_error(exc: ValidationError) -> tuple[str | None, str]:
+    """(dotted key, reason) of the first problem of a pydantic validation error, with a count
+    of the others: what config errors show."""
+    errors = exc.errors()
+    first = errors[0]
+    more = f" (and {len(errors) - 1} more problem(s))" if len(errors) > 1 else ""
+    return _dotted(first["loc"]) or None, _message(first) + more
+
+
 def trial_config_from_dict(data: dict, source: str | Path = "<config>",
                            base_dir: str | Path | None = None) -> TrialConfig:
     """Validate a parsed TOML dict; relative paths resolve against ``base_dir`` (default cwd)."""
@@ -308,11 +317,7 @@ def trial_config_from_dict(data: dict, source: str | Path = "<config>",
     try:
         cfg = TrialConfig.model_validate(data, context={"base_dir": base})
     except ValidationError as exc:
-        errors = exc.errors()
-        first = errors[0]
-        more = f" (and {len(errors) - 1} more problem(s))" if len(errors) > 1 else ""
-        raise TrialConfigError(str(source), _dotted(first["loc"]) or None,
-                               _message(first) + more) from None
+        raise TrialConfigError(str(source), *describe_validation_error(exc)) from None
     cfg._source = str(source)
     return cfg
 

@@ -1,0 +1,218 @@
+"""Rig configuration (RIG.toml) of `lumenforce serve`: pydantic models and the loader.
+
+Every section is optional: with no file at all the service runs on the digital twin. The trial
+sections of TRIAL.toml ([calibration], [base], [guidewire], [segmentation], [model]) are
+accepted as they are; missing ones get the twin's defaults when the camera is simulated.
+Unknown keys are allowed. Environment variables override the file:
+``LUMENFORCE_SERVER__PORT=9000`` sets [server] port. Every problem raises
+:class:`RigConfigError` "FILE: dotted.key: reason".
+"""
+
+from __future__ import annotations
+
+import os
+import tomllib
+from pathlib import Path
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+
+from lumenforce.analysis.config import (
+    BaseConfig,
+    CalibrationConfig,
+    GuidewireConfig,
+    ModelConfig,
+    SegmentationConfig,
+    TrialConfigError,
+    describe_validation_error,
+)
+
+ENV_PREFIX = "LUMENFORCE_"
+TARGETS = ("RCCA", "RSA", "LCCA", "LSA", "other")
+
+
+class RigConfigError(TrialConfigError):
+    """An unusable rig config; the message names the file and the dotted key."""
+
+
+class _Section(BaseModel):
+    model_config = ConfigDict(allow_inf_nan=False, extra="allow", frozen=True)
+
+
+class ServerConfig(_Section):
+    """Where the service listens and keeps its data. database_url: empty for SQLite in
+    data_dir (WAL mode), else any SQLAlchemy URL (e.g. postgresql+psycopg://...)."""
+
+    host: str = "127.0.0.1"
+    port: int = Field(default=8000, ge=0, le=65535)
+    data_dir: Path = Path("./lumenforce-data")
+    database_url: str = ""
+    max_upload_bytes: int = Field(default=1_000_000, gt=0)
+
+
+class CameraConfig(_Section):
+    """driver "simulated" (the twin's camera) or "opencv" with source: a device index, a
+    video file or a stream URL. width/height: requested resolution (opencv)."""
+
+    driver: Literal["simulated", "opencv"] = "simulated"
+    source: int | str = 0
+    fps: float = Field(default=30.0, gt=0, le=240)
+    width: int | None = Field(default=None, gt=0)
+    height: int | None = Field(default=None, gt=0)
+
+
+class RobotSection(_Section):
+    """driver "simulated" or "dynamixel" (port, baudrate, the two servo IDs, the insertion
+    wheel's diameter and the rotation gantry's ratio). Velocity and travel limits are enforced
+    before anything is sent."""
+
+    driver: Literal["simulated", "dynamixel"] = "simulated"
+    port: str = "/dev/ttyUSB0"
+    baudrate: int = Field(default=57600, gt=0)
+    insertion_id: int = Field(default=1, ge=0, le=252)
+    rotation_id: int = Field(default=2, ge=0, le=252)
+    wheel_diameter_mm: float = Field(default=10.0, gt=0)
+    gantry_ratio: float = Field(default=1.0, gt=0)
+    max_insertion_mm_s: float = Field(default=20.0, gt=0)
+    max_rotation_deg_s: float = Field(default=180.0, gt=0)
+    insertion_max_mm: float = Field(default=400.0, gt=0)
+
+
+class FTSensorSection(_Section):
+    """driver "simulated" or "nidaqmx" (device, the ATI calibration file, rate)."""
+
+    driver: Literal["simulated", "nidaqmx"] = "simulated"
+    device: str = "Dev1"
+    calibration_file: Path | None = None
+    rate_hz: float = Field(default=60.0, gt=0, le=1000)
+
+
+class SimulationConfig(_Section):
+    """The digital twin: phantom, wire-wall friction, wire profile and camera scale."""
+
+    phantom: str = "aortic-arch"
+    mu: float = Field(default=0.05, ge=0, le=1)
+    profile: str = "stiff-035"
+    mm_per_px: float = Field(default=0.2, gt=0)
+    seed: int = 0
+
+
+class SafetyConfig(_Section):
+    """cf_limit_N: the contact-force alarm threshold; stop_on_limit: above it, insertion stops
+    and only retraction is accepted until the force falls below the limit."""
+
+    cf_limit_N: float = Field(default=0.3, gt=0)
+    stop_on_limit: bool = True
+
+
+class AuthConfig(_Section):
+    """Bearer tokens of the three roles; empty ones are generated at first start and kept in
+    data_dir/tokens.json."""
+
+    viewer_token: str = ""
+    operator_token: str = ""
+    researcher_token: str = ""
+
+
+class LiveConfig(_Section):
+    """What the websocket pushes: a downscaled JPEG of the frame at jpeg_rate_hz (0: none),
+    jpeg_width_px wide; the centerline decimated to one point per centerline_step_mm; the
+    wall force map in bins of cf_map_bin_mm along the wall."""
+
+    jpeg_rate_hz: float = Field(default=5.0, ge=0, le=60)
+    jpeg_width_px: int = Field(default=640, ge=64, le=3840)
+    jpeg_quality: int = Field(default=70, ge=10, le=100)
+    centerline_step_mm: float = Field(default=1.0, gt=0)
+    cf_map_bin_mm: float = Field(default=1.0, gt=0)
+    cf_map_rate_hz: float = Field(default=2.0, gt=0, le=30)
+
+
+class RigConfig(_Section):
+    """A whole rig config; every section optional."""
+
+    server: ServerConfig = Field(default_factory=ServerConfig)
+    camera: CameraConfig = Field(default_factory=CameraConfig)
+    robot: RobotSection = Field(default_factory=RobotSection)
+    ft_sensor: FTSensorSection = Field(default_factory=FTSensorSection)
+    simulation: SimulationConfig = Field(default_factory=SimulationConfig)
+    safety: SafetyConfig = Field(default_factory=SafetyConfig)
+    auth: AuthConfig = Field(default_factory=AuthConfig)
+    live: LiveConfig = Field(default_factory=LiveConfig)
+    calibration: CalibrationConfig | None = None
+    base: BaseConfig | None = None
+    guidewire: GuidewireConfig | None = None
+    segmentation: SegmentationConfig = Field(default_factory=SegmentationConfig)
+    model: ModelConfig = Field(default_factory=ModelConfig)
+
+    @field_validator("camera")
+    @classmethod
+    def _source(cls, v: CameraConfig) -> CameraConfig:
+        if v.driver == "opencv" and isinstance(v.source, str) and not v.source.strip():
+            raise ValueError("source: give a device index, a video file or a stream URL")
+        return v
+
+    @property
+    def uses_twin(self) -> bool:
+        """Whether any device is simulated (the twin then runs)."""
+        return "simulated" in (self.camera.driver, self.robot.driver, self.ft_sensor.driver)
+
+    def database_url(self) -> str:
+        """The SQLAlchemy URL: [server] database_url, or SQLite in data_dir."""
+        if self.server.database_url:
+            return self.server.database_url
+        return f"sqlite:///{(self.server.data_dir / 'lumenforce.sqlite').resolve()}"
+
+
+def _env_overrides(environ: dict[str, str]) -> dict[str, dict[str, Any]]:
+    """LUMENFORCE_SECTION__KEY=value pairs as {section: {key: value}} (values parsed as TOML
+    scalars when they parse, else kept as strings)."""
+    out: dict[str, dict[str, Any]] = {}
+    for name, raw in environ.items():
+        if not name.startswith(ENV_PREFIX) or "__" not in name:
+            continue
+        section, _, key = name[len(ENV_PREFIX):].lower().partition("__")
+        try:
+            value = tomllib.loads(f"v = {raw}")["v"]
+        except tomllib.TOMLDecodeError:
+            value = raw
+        out.setdefault(section, {})[key] = value
+    return out
+
+
+def rig_config_from_dict(data: dict[str, Any], source: str = "<config>",
+                         base_dir: Path | None = None,
+                         environ: dict[str, str] | None = None) -> RigConfig:
+    """Validate a parsed RIG.toml dict with the environment's overrides applied; relative
+    paths of the trial sections resolve against base_dir (default cwd)."""
+    merged = {k: dict(v) if isinstance(v, dict) else v for k, v in data.items()}
+    for section, values in _env_overrides(dict(os.environ if environ is None else environ)
+                                          ).items():
+        current = merged.get(section)
+        merged[section] = {**(current if isinstance(current, dict) else {}), **values}
+    base = base_dir if base_dir is not None else Path.cwd()
+    try:
+        config = RigConfig.model_validate(merged, context={"base_dir": base})
+    except ValidationError as exc:
+        raise RigConfigError(source, *describe_validation_error(exc)) from None
+    data_dir = config.server.data_dir
+    if not data_dir.is_absolute():
+        server = config.server.model_copy(update={"data_dir": (base / data_dir).resolve()})
+        config = config.model_copy(update={"server": server})
+    return config
+
+
+def load_rig_config(path: Path | None, environ: dict[str, str] | None = None) -> RigConfig:
+    """Read RIG.toml (None: all defaults, the digital twin) and validate it."""
+    if path is None:
+        return rig_config_from_dict({}, "<defaults>", environ=environ)
+    try:
+        text = path.read_bytes().decode("utf-8")
+    except OSError as exc:
+        raise RigConfigError(str(path), None, f"cannot read ({exc.strerror or exc})") from None
+    except UnicodeDecodeError:
+        raise RigConfigError(str(path), None, "not a UTF-8 text file") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise RigConfigError(str(path), None, f"invalid TOML: {exc}") from None
+    return rig_config_from_dict(data, str(path), path.parent.resolve(), environ)
