@@ -1,8 +1,20 @@
-# LumenForce in a container: the package and its command line.
+# LumenForce service in a container, installed with the README's steps. Build from the
+# repository root:  docker build -f docker/Dockerfile -t lumenforce .
+# Run on the digital twin:  docker run -p 8000:8000 -v lumenforce-data:/data lumenforce
 FROM python:3.11-slim
+RUN apt-get update && apt-get install -y --no-install-recommends libglib2.0-0 \
+    && rm -rf /var/lib/apt/lists/*
 WORKDIR /app
 COPY pyproject.toml README.md ./
 COPY backend ./backend
-RUN pip install --no-cache-dir .
+COPY frontend ./frontend
+COPY migrations ./migrations
+RUN python -m pip install --no-cache-dir -e .
+# inside the container the service must listen on all interfaces; the port mapping decides
+# who reaches it
+ENV LUMENFORCE_SERVER__HOST='"0.0.0.0"' \
+    LUMENFORCE_SERVER__DATA_DIR='"/data"'
+VOLUME ["/data"]
+EXPOSE 8000
 ENTRYPOINT ["lumenforce"]
-CMD ["solve", "/app/backend/lumenforce/data/example_case.json"]
+CMD ["serve"]

@@ -106,13 +106,13 @@ SCENARIOS: Mapping[str, Scenario] = MappingProxyType({
         "Right common carotid: the tip fully turned to the patient's right to pass the LSA "
         "and LCCA along the arch roof into the brachiocephalic trunk; there the tip is turned "
         "back up-right, away from the RSA, and the wire advanced into the RCCA.",
-        (Leg("bct", (180.0, 170.0), 16.0), Leg("rcca", (0.0, 30.0, 60.0)))),
+        (Leg("bct", (180.0, 170.0, 160.0), 16.0), Leg("rcca", (0.0, 30.0, 60.0)))),
     "rsa": Scenario(
         "rsa", "rsa",
         "Right subclavian: the tip fully turned to the patient's right to pass the LSA and "
         "LCCA along the arch roof into the brachiocephalic trunk, then on with the tip to the "
         "patient's right, which drops it into the RSA.",
-        (Leg("bct", (180.0, 170.0), 16.0), Leg("rsa", (180.0, 150.0), 15.0))),
+        (Leg("bct", (180.0, 170.0, 160.0), 16.0), Leg("rsa", (180.0, 150.0), 15.0))),
 })
 
 
