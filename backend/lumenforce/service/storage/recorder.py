@@ -1,0 +1,243 @@
+"""Recorder: buffers the rows of the recording trial and commits them from a background thread.
+
+Adds are cheap and thread-safe (the analysis worker and the device threads call them); every
+``flush_s`` the thread commits everything pending in ONE transaction, so data is on disk at
+least once a second with the default 0.5 s. Rows are never dropped: when a commit fails they
+stay queued, in order, the error is counted and shown by `health()`, and the next commit
+retries. The one exception are rows of a trial that no longer exists (deleted while its last
+rows were queued): they are discarded and counted as ``orphaned``.
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+import threading
+import time
+from collections.abc import Iterable, Mapping
+from typing import Any
+
+from sqlalchemy import Engine, Table, insert, select
+from sqlalchemy.exc import IntegrityError
+
+from .errors import StorageError
+from .models import Base, ContactRecord, FrameRecord, ResultantRecord, RobotRecord, Trial
+
+_KINDS: dict[str, type[Base]] = {"frames": FrameRecord, "contacts": ContactRecord,
+                                 "resultants": ResultantRecord, "robot": RobotRecord}
+
+
+def _columns(model: type[Base]) -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """(all data columns, the required ones) of a row table, without id and trial_id."""
+    table = model.__table__
+    assert isinstance(table, Table)
+    cols = [c for c in table.columns if c.name not in ("id", "trial_id")]
+    return tuple(c.name for c in cols), tuple(c.name for c in cols if not c.nullable)
+
+
+_COLUMNS = {kind: _columns(model) for kind, model in _KINDS.items()}
+
+
+def _cell(value: Any) -> Any:
+    """Plain Python values for the driver: numpy scalars unwrapped, NaN -> NULL."""
+    if value is None or isinstance(value, str):
+        return value
+    if isinstance(value, bool):
+        return int(value)
+    if isinstance(value, numbers.Integral):
+        return int(value)
+    if isinstance(value, numbers.Real):
+        x = float(value)
+        return None if math.isnan(x) else x
+    return str(value)
+
+
+def _row(kind: str, trial_id: int, values: Mapping[str, Any],
+         defaults: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """The row to insert: the table's columns taken from ``values`` (others ignored, e.g. a
+    contact's point_px), then ``defaults``; StorageError if a required one is missing."""
+    columns, required = _COLUMNS[kind]
+    row: dict[str, Any] = {"trial_id": int(trial_id)}
+    for name in columns:
+        value = values.get(name)
+        if value is None and defaults is not None:
+            value = defaults.get(name)
+        row[name] = _cell(value)
+    missing = [name for name in required if row[name] is None]
+    if missing:
+        raise StorageError(f"trial {trial_id}: {kind} row without {', '.join(missing)}")
+    return row
+
+
+class Recorder:
+    """Background committer of recorded rows (see the module docstring).
+
+    ``add_frame(trial_id, frame_row, contacts)``: frame_row with FRAME_COLUMNS plus
+    deflection_mm, sum_fx_N, sum_fy_N, latency_ms (frame, t_s, status required); contacts the
+    frame's contact dicts (CONTACT_COLUMNS; frame and t_s default to the frame's).
+    ``add_resultant(trial_id, row)``: RESULTANT_COLUMNS. ``add_robot(trial_id, row)``:
+    ROBOT_COLUMNS and state. Unknown keys are ignored; NaN is stored as NULL.
+    """
+
+    def __init__(self, engine: Engine, flush_s: float = 0.5) -> None:
+        if not flush_s > 0:
+            raise ValueError(f"flush_s: {flush_s} is not a positive number of seconds")
+        self.engine, self.flush_s = engine, float(flush_s)
+        self._pending: dict[str, list[dict[str, Any]]] = {k: [] for k in _KINDS}
+        self._oldest: float | None = None  # monotonic time of the oldest pending row
+        self._oldest_batch: float | None = None  # the same for the batch being committed
+        self._lock = threading.Lock()  # guards _pending and the counters
+        self._commit_lock = threading.Lock()  # one commit at a time keeps the order
+        self._stop = threading.Event()
+        self._errors = 0
+        self._failing = False  # the last commit attempt failed
+        self._last_error: str | None = None
+        self._last_commit: float | None = None
+        self._committed = 0
+        self._orphaned = 0
+        self._closed = False
+        self._thread = threading.Thread(target=self._run, name="lumenforce-recorder",
+                                        daemon=True)
+        self._thread.start()
+
+    # -- adds (any thread) ---------------------------------------------------------------
+    def _queue(self, rows: dict[str, list[dict[str, Any]]]) -> None:
+        with self._lock:
+            if self._closed:
+                raise StorageError("recorder is closed; rows can no longer be recorded")
+            for kind, items in rows.items():
+                self._pending[kind].extend(items)
+            if self._oldest is None:
+                self._oldest = time.monotonic()
+
+    def add_frame(self, trial_id: int, frame_row: Mapping[str, Any],
+                  contacts: Iterable[Mapping[str, Any]] = ()) -> None:
+        """Queue one frame and its contacts."""
+        frame = _row("frames", trial_id, frame_row)
+        defaults = {"frame": frame["frame"], "t_s": frame["t_s"]}
+        rows = [_row("contacts", trial_id, c, defaults) for c in contacts]
+        self._queue({"frames": [frame], "contacts": rows})
+
+    def add_resultant(self, trial_id: int, row: Mapping[str, Any]) -> None:
+        """Queue one F/T sample."""
+        self._queue({"resultants": [_row("resultants", trial_id, row)]})
+
+    def add_robot(self, trial_id: int, row: Mapping[str, Any]) -> None:
+        """Queue one robot telemetry sample."""
+        self._queue({"robot": [_row("robot", trial_id, row)]})
+
+    # -- commits -------------------------------------------------------------------------
+    def _take(self) -> dict[str, list[dict[str, Any]]]:
+        with self._lock:
+            batch, self._pending = self._pending, {k: [] for k in _KINDS}
+            self._oldest_batch, self._oldest = self._oldest, None
+            return batch
+
+    def _requeue(self, batch: dict[str, list[dict[str, Any]]]) -> None:
+        """Put a failed batch back in front of what arrived meanwhile."""
+        with self._lock:
+            for kind in _KINDS:
+                self._pending[kind][:0] = batch[kind]
+            if any(batch.values()):
+                self._oldest = self._oldest_batch
+
+    def _drop_orphans(self, batch: dict[str, list[dict[str, Any]]]) -> int:
+        """Remove the rows of trials that do not exist; returns how many were removed."""
+        ids = {r["trial_id"] for rows in batch.values() for r in rows}
+        with self.engine.connect() as connection:
+            known = set(connection.scalars(select(Trial.id).where(Trial.id.in_(ids))))
+        removed = 0
+        for kind, rows in batch.items():
+            kept = [r for r in rows if r["trial_id"] in known]
+            removed += len(rows) - len(kept)
+            batch[kind] = kept
+        return removed
+
+    def _commit(self) -> int:
+        """Commit everything pending in one transaction; returns the rows committed. On
+        failure the rows are requeued and StorageError raised."""
+        with self._commit_lock:
+            batch = self._take()
+            n = sum(len(rows) for rows in batch.values())
+            if n == 0:
+                return 0
+            try:
+                try:
+                    self._insert(batch)
+                except IntegrityError:
+                    # a trial deleted while its rows were queued: drop those, retry the rest
+                    orphans = self._drop_orphans(batch)
+                    if not orphans:
+                        raise
+                    with self._lock:
+                        self._orphaned += orphans
+                    n -= orphans
+                    self._insert(batch)
+            except Exception as exc:  # whatever failed, the rows go back in the queue
+                self._requeue(batch)
+                message = (f"recorder: commit of {n} rows failed, they stay queued "
+                           f"({type(exc).__name__}: {exc})")
+                with self._lock:
+                    self._errors += 1
+                    self._failing = True
+                    self._last_error = message.splitlines()[0][:500]
+                raise StorageError(message) from None
+            with self._lock:
+                self._committed += n
+                self._failing = False
+                self._last_commit = time.monotonic()
+            return n
+
+    def _insert(self, batch: dict[str, list[dict[str, Any]]]) -> None:
+        with self.engine.begin() as connection:
+            for kind, rows in batch.items():
+                if rows:
+                    connection.execute(insert(_KINDS[kind]), rows)
+
+    def _run(self) -> None:
+        while not self._stop.wait(self.flush_s):
+            try:
+                self._commit()
+            except StorageError:
+                pass  # counted in health(); the rows stay queued for the next round
+            except Exception as exc:  # never let the committer die silently
+                with self._lock:
+                    self._errors += 1
+                    self._last_error = f"recorder: {type(exc).__name__}: {exc}"[:500]
+
+    def flush(self) -> int:
+        """Commit everything queued now (synchronously); returns the rows committed.
+        StorageError if the commit fails (the rows stay queued)."""
+        return self._commit()
+
+    def close(self) -> None:
+        """Stop the thread and commit what is left; StorageError if that fails (naming how
+        many rows are still queued)."""
+        with self._lock:
+            self._closed = True
+        self._stop.set()
+        self._thread.join()
+        self._commit()
+
+    def health(self) -> dict[str, Any]:
+        """ok (the thread runs and the last commit attempt succeeded), pending rows, seconds
+        since the last successful commit (None: none yet), age of the oldest uncommitted row
+        (0 when none; above ~1 s data is at risk), commit errors so far, the last error, rows
+        committed and orphaned rows discarded."""
+        now = time.monotonic()
+        with self._lock:
+            pending = sum(len(rows) for rows in self._pending.values())
+            running = self._thread.is_alive()
+            return {"ok": running and not self._failing, "pending": pending,
+                    "last_commit_age_s": None if self._last_commit is None
+                    else now - self._last_commit,
+                    "oldest_pending_age_s": 0.0 if self._oldest is None else now - self._oldest,
+                    "errors": self._errors, "last_error": self._last_error,
+                    "committed": self._committed, "orphaned": self._orphaned,
+                    "running": running}
+
+    def __enter__(self) -> Recorder:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

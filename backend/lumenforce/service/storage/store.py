@@ -1,0 +1,264 @@
+"""TrialStore: the trials of the database, their state machine, summaries and CSV downloads.
+
+A trial goes created -> recording -> stopped; only one trial records at a time (the database
+enforces it with a partial unique index, so two processes cannot both start one). A trial
+still recording when the service starts was left by a crash: `mark_interrupted` marks it
+interrupted and keeps its data. Every error names the trial id and the problem.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Iterator
+from dataclasses import dataclass
+from datetime import UTC, datetime
+from typing import Any
+
+from sqlalchemy import Engine, delete, func, select, update
+from sqlalchemy.exc import IntegrityError, SQLAlchemyError
+from sqlalchemy.orm import Session
+
+from lumenforce.service.config import TARGETS
+
+from .errors import StorageError, TrialNotFound, TrialStateError, TrialValueError
+from .export import CSV_TABLES, iter_csv_lines
+from .metrics import consistency_metrics, frame_metrics, resultant_metrics, target_report
+from .models import FrameRecord, ResultantRecord, Trial
+
+TEXT_LIMITS = {"guidewire": 200, "operator": 200, "notes": 10_000}
+SUMMARY_METRICS = ("frames", "duration_s", "max_cf_N", "mean_cf_N", "cf_time_integral_Ns",
+                   "resultant_max_N", "resultant_mean_N", "resultant_integral_Ns",
+                   "max_length_mm", "mean_length_mm", "mean_deflection_mm", "shape_rmse_mm",
+                   "shape_maxe_mm", "consistency_mean_N", "consistency_max_N")
+"""The numeric metrics of a trial summary that report_by_target averages."""
+REPORTED_STATUSES = ("stopped", "interrupted")
+
+
+def _now() -> datetime:
+    return datetime.now(UTC)
+
+
+def _iso(value: datetime | None) -> str | None:
+    """ISO-8601 UTC; SQLite gives naive datetimes back, and they were stored as UTC."""
+    if value is None:
+        return None
+    if value.tzinfo is None:
+        value = value.replace(tzinfo=UTC)
+    return value.astimezone(UTC).isoformat()
+
+
+@dataclass(frozen=True)
+class TrialInfo:
+    """A trial as the API shows it: times ISO-8601 UTC (None: not yet), frames recorded."""
+
+    id: int
+    target: str
+    guidewire: str
+    operator: str
+    notes: str
+    status: str
+    created_at: str
+    started_at: str | None
+    stopped_at: str | None
+    frames: int
+
+    @classmethod
+    def of(cls, trial: Trial, frames: int) -> TrialInfo:
+        created = _iso(trial.created_at)
+        assert created is not None
+        return cls(trial.id, trial.target, trial.guidewire, trial.operator, trial.notes,
+                   trial.status, created, _iso(trial.started_at), _iso(trial.stopped_at),
+                   int(frames))
+
+
+def _text(name: str, value: Any) -> str:
+    if not isinstance(value, str):
+        raise TrialValueError(f"{name}: expected text, got {type(value).__name__}")
+    if len(value) > TEXT_LIMITS[name]:
+        raise TrialValueError(f"{name}: {len(value)} characters, at most {TEXT_LIMITS[name]}")
+    return value
+
+
+def _target(value: Any) -> str:
+    if isinstance(value, str):
+        for target in TARGETS:
+            if value.strip().lower() == target.lower():
+                return target
+    raise TrialValueError(f"target: {value!r} is not one of {', '.join(TARGETS)}")
+
+
+class TrialStore:
+    """Trials in the database behind ``engine`` (migrated to head: see `db.upgrade`)."""
+
+    def __init__(self, engine: Engine) -> None:
+        self.engine = engine
+        self._lock = threading.Lock()  # state transitions of this process, one at a time
+
+    # -- helpers -------------------------------------------------------------------------
+    def _frames(self, session: Session, trial_id: int) -> int:
+        count = session.scalar(select(func.count()).select_from(FrameRecord)
+                               .where(FrameRecord.trial_id == trial_id))
+        return int(count or 0)
+
+    def _get(self, session: Session, trial_id: int) -> Trial:
+        trial = session.get(Trial, trial_id)
+        if trial is None:
+            raise TrialNotFound(f"trial {trial_id}: no such trial")
+        return trial
+
+    def _session(self) -> Session:
+        return Session(self.engine, expire_on_commit=False)
+
+    # -- queries -------------------------------------------------------------------------
+    def list_trials(self) -> list[TrialInfo]:
+        """All trials, oldest first, with their frame counts."""
+        counts = (select(FrameRecord.trial_id, func.count().label("n"))
+                  .group_by(FrameRecord.trial_id).subquery())
+        query = (select(Trial, func.coalesce(counts.c.n, 0))
+                 .outerjoin(counts, counts.c.trial_id == Trial.id).order_by(Trial.id))
+        with self._guard("list trials"), self._session() as session:
+            return [TrialInfo.of(trial, n) for trial, n in session.execute(query).all()]
+
+    def get_trial(self, trial_id: int) -> TrialInfo:
+        """One trial; TrialNotFound if there is none with that id."""
+        with self._guard(f"trial {trial_id}"), self._session() as session:
+            return TrialInfo.of(self._get(session, trial_id), self._frames(session, trial_id))
+
+    def recording_trial(self) -> TrialInfo | None:
+        """The trial recording now, if any."""
+        with self._guard("recording trial"), self._session() as session:
+            trial = session.scalars(select(Trial).where(Trial.status == "recording")).first()
+            return None if trial is None else TrialInfo.of(trial,
+                                                           self._frames(session, trial.id))
+
+    # -- state machine -------------------------------------------------------------------
+    def create_trial(self, target: str, guidewire: str = "", operator: str = "",
+                     notes: str = "") -> TrialInfo:
+        """A new trial in state created; TrialValueError for an unknown target (one of
+        config.TARGETS, any case) or over-long text."""
+        trial = Trial(target=_target(target), guidewire=_text("guidewire", guidewire),
+                      operator=_text("operator", operator), notes=_text("notes", notes),
+                      status="created", created_at=_now())
+        with self._guard("create trial"), self._session() as session, session.begin():
+            session.add(trial)
+            session.flush()
+            return TrialInfo.of(trial, 0)
+
+    def start_trial(self, trial_id: int) -> TrialInfo:
+        """created -> recording; TrialStateError if it is not created or another trial is
+        recording (naming that one)."""
+        with self._lock, self._guard(f"trial {trial_id}: start"), self._session() as session:
+            try:
+                with session.begin():
+                    trial = self._get(session, trial_id)
+                    if trial.status != "created":
+                        raise TrialStateError(f"trial {trial_id} is {trial.status}; only a "
+                                              "created trial can start (create a new one)")
+                    other = session.scalars(select(Trial.id)
+                                            .where(Trial.status == "recording")).first()
+                    if other is not None:
+                        raise TrialStateError(f"trial {trial_id} cannot start: trial {other} "
+                                              "is recording (stop it first)")
+                    trial.status, trial.started_at = "recording", _now()
+            except IntegrityError:
+                raise TrialStateError(f"trial {trial_id} cannot start: another trial started "
+                                      "recording at the same time") from None
+            return TrialInfo.of(trial, self._frames(session, trial_id))
+
+    def stop_trial(self, trial_id: int) -> TrialInfo:
+        """recording -> stopped; TrialStateError if the trial is not recording."""
+        with self._lock, self._guard(f"trial {trial_id}: stop"), self._session() as session:
+            with session.begin():
+                trial = self._get(session, trial_id)
+                if trial.status != "recording":
+                    raise TrialStateError(f"trial {trial_id} is {trial.status}, not recording; "
+                                          "nothing to stop")
+                trial.status, trial.stopped_at = "stopped", _now()
+            return TrialInfo.of(trial, self._frames(session, trial_id))
+
+    def delete_trial(self, trial_id: int) -> None:
+        """Delete a trial and all its rows; TrialStateError while it is recording."""
+        with self._lock, self._guard(f"trial {trial_id}: delete"), self._session() as session:
+            with session.begin():
+                trial = self._get(session, trial_id)
+                if trial.status == "recording":
+                    raise TrialStateError(f"trial {trial_id} is recording; stop it before "
+                                          "deleting it")
+                session.execute(delete(Trial).where(Trial.id == trial_id))
+
+    def mark_interrupted(self) -> list[int]:
+        """At service start: trials still recording (left by a crash) -> interrupted, their
+        data kept. Returns their ids."""
+        with self._lock, self._guard("mark interrupted"), self._session() as session:
+            with session.begin():
+                ids = list(session.scalars(select(Trial.id).where(Trial.status == "recording")
+                                           .order_by(Trial.id)))
+                if ids:
+                    session.execute(update(Trial).where(Trial.id.in_(ids))
+                                    .values(status="interrupted"))
+            return ids
+
+    # -- results -------------------------------------------------------------------------
+    def summary(self, trial_id: int) -> dict[str, Any]:
+        """The paper's Table I/II metrics of a trial (see `metrics`); None where no data."""
+        with self._guard(f"trial {trial_id}: summary"), self._session() as session:
+            trial = self._get(session, trial_id)
+            frames = session.execute(
+                select(FrameRecord.t_s, FrameRecord.max_f_N, FrameRecord.length_mm,
+                       FrameRecord.deflection_mm, FrameRecord.shape_rmse_mm,
+                       FrameRecord.shape_maxe_mm, FrameRecord.sum_fx_N, FrameRecord.sum_fy_N)
+                .where(FrameRecord.trial_id == trial_id)
+                .order_by(FrameRecord.frame, FrameRecord.id)).all()
+            res = session.execute(
+                select(ResultantRecord.t_s, ResultantRecord.fx_N, ResultantRecord.fy_N,
+                       ResultantRecord.fz_N).where(ResultantRecord.trial_id == trial_id)
+                .order_by(ResultantRecord.t_s, ResultantRecord.id)).all()
+        f_cols = list(zip(*frames, strict=True)) if frames else [()] * 8
+        r_cols = list(zip(*res, strict=True)) if res else [()] * 4
+        out: dict[str, Any] = {"trial_id": trial.id, "target": trial.target,
+                               "status": trial.status}
+        out.update(frame_metrics(*f_cols[:6]))
+        out.update(resultant_metrics(*r_cols))
+        out.update(consistency_metrics(f_cols[0], f_cols[6], f_cols[7], r_cols[0], r_cols[1],
+                                       r_cols[2]))
+        return out
+
+    def report_by_target(self) -> list[dict[str, Any]]:
+        """Table I: per target artery with stopped or interrupted trials, n_trials, their ids
+        and per metric of SUMMARY_METRICS {n, mean, std} across those trials."""
+        by_target: dict[str, list[dict[str, Any]]] = {}
+        for info in self.list_trials():
+            if info.status in REPORTED_STATUSES:
+                by_target.setdefault(info.target, []).append(self.summary(info.id))
+        return [{"target": target, "n_trials": len(by_target[target]),
+                 "trial_ids": [s["trial_id"] for s in by_target[target]],
+                 "metrics": target_report(by_target[target], SUMMARY_METRICS)}
+                for target in TARGETS if target in by_target]
+
+    def csv_lines(self, trial_id: int, table: str, chunk_rows: int = 2000) -> Iterator[str]:
+        """CSV text lines (header first) of one table: contacts, frames, resultant or robot.
+        Checks the trial and table now (TrialNotFound, TrialValueError), then streams."""
+        if table not in CSV_TABLES:
+            raise TrialValueError(f"trial {trial_id}: no table {table!r} (one of "
+                                  f"{', '.join(CSV_TABLES)})")
+        self.get_trial(trial_id)
+        return iter_csv_lines(self.engine, trial_id, table, chunk_rows)
+
+    def _guard(self, what: str) -> _DatabaseErrors:
+        return _DatabaseErrors(what, self.engine)
+
+
+class _DatabaseErrors:
+    """Context manager turning SQLAlchemy errors into StorageError naming the action."""
+
+    def __init__(self, what: str, engine: Engine) -> None:
+        self.what, self.engine = what, engine
+
+    def __enter__(self) -> None:
+        return None
+
+    def __exit__(self, kind: type[BaseException] | None, exc: BaseException | None,
+                 _tb: object) -> None:
+        if isinstance(exc, SQLAlchemyError):
+            raise StorageError(f"{self.what}: database {self.engine.url!r} failed "
+                               f"({type(exc).__name__}: {exc})") from None

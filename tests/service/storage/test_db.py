@@ -1,0 +1,109 @@
+"""Engines and migrations: up/down/up on SQLite and PostgreSQL, the models match the
+migrations, SQLite pragmas, and errors that name the cause."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+from alembic.autogenerate import compare_metadata
+from alembic.runtime.migration import MigrationContext
+from sqlalchemy import inspect
+
+from lumenforce.service.config import rig_config_from_dict
+from lumenforce.service.storage import (
+    StorageError,
+    current_revision,
+    downgrade,
+    downgrade_from_config,
+    head_revision,
+    make_engine,
+    upgrade,
+    upgrade_from_config,
+)
+from lumenforce.service.storage import db as db_module
+from lumenforce.service.storage.models import Base
+
+TABLES = {"trials", "frames", "contacts", "resultants", "robot_samples"}
+
+
+def _tables(url: str) -> set[str]:
+    engine = make_engine(url)
+    try:
+        return set(inspect(engine).get_table_names()) - {"alembic_version"}
+    finally:
+        engine.dispose()
+
+
+def test_up_down_up(db_url: str) -> None:
+    assert current_revision(db_url) is None
+    assert upgrade(db_url) == head_revision() == "0001"
+    assert _tables(db_url) == TABLES
+    assert downgrade(db_url, "base") is None
+    assert _tables(db_url) == set()
+    assert current_revision(db_url) is None
+    assert upgrade(db_url) == "0001"
+    assert _tables(db_url) == TABLES
+
+
+def test_models_match_migrations(db_url: str) -> None:
+    """No model change is missing a migration: autogenerate finds nothing to do at head."""
+    upgrade(db_url)
+    engine = make_engine(db_url)
+    try:
+        with engine.connect() as connection:
+            diff = compare_metadata(MigrationContext.configure(connection), Base.metadata)
+    finally:
+        engine.dispose()
+    assert diff == []
+
+
+def test_indexes_and_cascade_in_schema(db_url: str) -> None:
+    upgrade(db_url)
+    engine = make_engine(db_url)
+    try:
+        insp = inspect(engine)
+        frame_indexes = {tuple(ix["column_names"]) for ix in insp.get_indexes("frames")}
+        assert {("trial_id", "frame"), ("trial_id", "t_s")} <= frame_indexes
+        for table in TABLES - {"trials"}:
+            (fk,) = insp.get_foreign_keys(table)
+            assert fk["referred_table"] == "trials"
+            assert fk["options"].get("ondelete") == "CASCADE"
+    finally:
+        engine.dispose()
+
+
+def test_sqlite_engine_pragmas_and_folder(tmp_path: Path) -> None:
+    path = tmp_path / "a" / "b" / "trials.sqlite"
+    engine = make_engine(f"sqlite:///{path}")
+    try:
+        with engine.connect() as connection:
+            assert connection.exec_driver_sql("PRAGMA journal_mode").scalar() == "wal"
+            assert connection.exec_driver_sql("PRAGMA foreign_keys").scalar() == 1
+            assert (connection.exec_driver_sql("PRAGMA busy_timeout").scalar() or 0) >= 1000
+    finally:
+        engine.dispose()
+    assert path.parent.is_dir()
+
+
+def test_config_functions_use_the_rig_database(tmp_path: Path) -> None:
+    config = rig_config_from_dict({"server": {"data_dir": str(tmp_path / "data")}}, environ={})
+    assert upgrade_from_config(config) == "0001"
+    assert (tmp_path / "data" / "lumenforce.sqlite").is_file()
+    assert downgrade_from_config(config, "base") is None
+    assert current_revision(config.database_url()) is None
+
+
+def test_bad_url_and_revision_name_the_cause(tmp_path: Path) -> None:
+    with pytest.raises(StorageError, match="not a SQLAlchemy URL"):
+        make_engine("no url at all")
+    url = f"sqlite:///{tmp_path / 't.sqlite'}"
+    with pytest.raises(StorageError, match="'nonsense'"):
+        upgrade(url, "nonsense")
+
+
+def test_missing_migrations_folder_is_named(tmp_path: Path,
+                                            monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(db_module, "MIGRATIONS_DIR", tmp_path / "nowhere")
+    with pytest.raises(StorageError, match=r"nowhere/env\.py is missing"):
+        upgrade(f"sqlite:///{tmp_path / 't.sqlite'}")
