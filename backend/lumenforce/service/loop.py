@@ -1,0 +1,491 @@
+"""The live loop: capture -> segment -> solve -> publish, off the event loop, newest frame wins.
+
+Two threads. The frame worker takes the newest frame from the camera (stale ones are dropped
+by the camera's newest-wins grab), analyses it with the robot's present rotation, publishes
+the "frame" message, checks the CF limit (alarm message + `on_cf` callback), credits the
+contacts to the wall force map and hands the rows to the recorder while a trial records. The
+device worker reads the F/T sensor at its rate ("ft" messages, every sample recorded), the
+robot at robot_rate_hz ("robot"), and sends the downscaled JPEG, the CF map and the health at
+their rates. A device that raises is reported (alarm + health + `on_device_error`) and
+retried every retry_s; the loop goes on. Nothing here blocks on a client or the database.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from collections import deque
+from collections.abc import Callable, Sequence
+from typing import Any, Protocol
+
+import numpy as np
+
+from ..analysis.config import TrialConfig
+from ..analysis.pipeline import FrameAnalyzer, FrameResult
+from ..analysis.run import calibration_of
+from ..core.cf_map import WallForceMap
+from ..devices.protocols import Camera, ForceSensor, Frame, RobotTelemetry
+from . import messages as msg
+from .config import LiveConfig, RigConfig
+from .hub import Hub
+
+
+class RecorderLike(Protocol):
+    """What the loop needs of H1's Recorder (thread-safe adds)."""
+
+    def add_frame(self, trial_id: int, frame_row: dict[str, Any],
+                  contacts: list[dict[str, Any]]) -> None: ...
+
+    def add_resultant(self, trial_id: int, row: dict[str, Any]) -> None: ...
+
+    def add_robot(self, trial_id: int, row: dict[str, Any]) -> None: ...
+
+
+def analyzer_factory(config: TrialConfig, roadmap_gray: Callable[[], np.ndarray]
+                     ) -> Callable[[], FrameAnalyzer]:
+    """A factory of FrameAnalyzers for a trial config and a roadmap source (called again when
+    the analysis must restart, e.g. after a roadmap recapture)."""
+    def make() -> FrameAnalyzer:
+        material = config.guidewire_case_fields()
+        if config.model.elements is not None:
+            material["elements"] = config.model.elements
+        return FrameAnalyzer(roadmap_gray(), calibration_of(config),
+                             np.asarray(config.base.point_px, float), material,
+                             config.segmentation.params(), config.model.contact)
+    return make
+
+
+def _percentile(values: Sequence[float], q: float) -> float | None:
+    return float(np.percentile(np.asarray(values), q)) if len(values) else None
+
+
+class _Alarm:
+    """One alarm's state: active since when, and its last message."""
+
+    def __init__(self) -> None:
+        self.active = False
+        self.since_unix_s: float | None = None
+        self.message = ""
+
+
+class LiveLoop:
+    """The live engine. camera/ft_sensor: device Protocols; analyzer_factory() -> a fresh
+    FrameAnalyzer; hub: where messages go; recorder: RecorderLike or None;
+    robot_telemetry_fn() -> RobotTelemetry (the rotation for the analysis; None: no robot).
+
+    config: the rig config, for [live] and [safety] cf_limit_N (live and cf_limit_n, when
+    given, win); live: [live] settings (JPEG, decimation, CF map); cf_limit_n: the CF alarm
+    threshold (N, default 0.3);
+    on_cf(max_f_N, over_limit): called for every analysed frame with a force estimate;
+    frame_unix_s(frame): when the frame became available (default: when grab returned);
+    robot_flags() -> {"jog_active", "estop", "insert_blocked"} for the robot messages;
+    wall_mm: the wall polylines of the CF map (default: the analyzer's vessel boundary);
+    on_device_error(device, message | None): a device failed (message) or recovered (None);
+    mm_per_px: (x, y) scale of the frame for the image message (default from the analyzer).
+    """
+
+    def __init__(self, camera: Camera, analyzer_factory: Callable[[], FrameAnalyzer], hub: Hub,
+                 recorder: RecorderLike | None = None,
+                 robot_telemetry_fn: Callable[[], RobotTelemetry] | None = None,
+                 ft_sensor: ForceSensor | None = None, *, config: RigConfig | None = None,
+                 live: LiveConfig | None = None, cf_limit_n: float | None = None,
+                 on_cf: Callable[[float, bool], None] | None = None,
+                 frame_unix_s: Callable[[Frame], float] | None = None,
+                 robot_flags: Callable[[], dict[str, Any]] | None = None,
+                 wall_mm: Sequence[np.ndarray] | None = None,
+                 on_device_error: Callable[[str, str | None], None] | None = None,
+                 mm_per_px: tuple[float, float] | None = None,
+                 robot_rate_hz: float = 20.0, health_rate_hz: float = 1.0,
+                 retry_s: float = 0.5, stats_window: int = 600) -> None:
+        self.camera = camera
+        self.analyzer_factory = analyzer_factory
+        self.hub = hub
+        self.recorder = recorder
+        self.robot_telemetry_fn = robot_telemetry_fn
+        self.ft_sensor = ft_sensor
+        self.live = live or (config.live if config is not None else LiveConfig())
+        if cf_limit_n is None:
+            cf_limit_n = config.safety.cf_limit_N if config is not None else 0.3
+        self.cf_limit_n = float(cf_limit_n)
+        self.on_cf = on_cf
+        self.frame_unix_s = frame_unix_s
+        self.robot_flags_fn = robot_flags
+        self.on_device_error = on_device_error
+        self.robot_rate_hz = robot_rate_hz
+        self.health_rate_hz = health_rate_hz
+        self.retry_s = retry_s
+        self._mm_per_px = mm_per_px
+        self._walls = None if wall_mm is None else [np.asarray(p, float) for p in wall_mm]
+        self._analyzer: FrameAnalyzer | None = None
+        self._rebuild = threading.Event()
+        self._cf_map: WallForceMap | None = None
+        self._map_lock = threading.Lock()
+        self._stop = threading.Event()
+        self._threads: list[threading.Thread] = []
+        self._recording: int | None = None
+        self._alarms: dict[tuple[str, str], _Alarm] = {}
+        self._alarm_lock = threading.Lock()
+        self._last_image: tuple[int, np.ndarray] | None = None
+        self.latest_result: FrameResult | None = None
+        # statistics (written by the frame worker, read by anyone)
+        self._latency_ms: deque[float] = deque(maxlen=stats_window)
+        self._analyze_ms: deque[float] = deque(maxlen=stats_window)
+        self._done_unix: deque[float] = deque(maxlen=stats_window)
+        self._frame_t: deque[tuple[int, float]] = deque(maxlen=stats_window)
+        self.frames = 0
+        self.dropped_frames = 0
+        self.ft_samples = 0
+        self.errors: dict[str, int] = {}
+        self.last_error = ""
+        self._last_index: int | None = None
+
+    # --- control ----------------------------------------------------------------------------
+    @property
+    def recording_trial_id(self) -> int | None:
+        """The trial rows are recorded for (None: not recording); a new id resets the CF map."""
+        return self._recording
+
+    @recording_trial_id.setter
+    def recording_trial_id(self, trial_id: int | None) -> None:
+        if trial_id is not None and trial_id != self._recording:
+            self.reset_cf_map()
+        self._recording = trial_id
+
+    def start_recording(self, trial_id: int) -> None:
+        """Send rows to trial_id from now on (the CF map starts afresh)."""
+        self.recording_trial_id = trial_id
+
+    def stop_recording(self) -> None:
+        """Stop sending rows."""
+        self._recording = None
+
+    def set_cf_limit(self, cf_limit_n: float) -> None:
+        """A new CF alarm threshold (N), used from the next frame."""
+        if not (math.isfinite(cf_limit_n) and cf_limit_n > 0):
+            raise ValueError(f"cf_limit_n must be a finite number > 0, got {cf_limit_n!r}")
+        self.cf_limit_n = float(cf_limit_n)
+
+    def set_analyzer_factory(self, factory: Callable[[], FrameAnalyzer]) -> None:
+        """Analyse with factory()'s analyzer from the next frame on."""
+        self.analyzer_factory = factory
+        self._rebuild.set()
+
+    def reset_cf_map(self) -> None:
+        with self._map_lock:
+            if self._cf_map is not None:
+                self._cf_map.reset()
+
+    def rebuild_analyzer(self) -> None:
+        """Restart the analysis with a fresh analyzer_factory() (new calibration, profile,
+        segmentation or roadmap) before the next frame."""
+        self._rebuild.set()
+
+    def start(self) -> None:
+        """Start the frame and device workers (idempotent)."""
+        if any(t.is_alive() for t in self._threads):
+            return
+        self._stop.clear()
+        self._threads = [threading.Thread(target=self._frame_worker, name="lumenforce-frames",
+                                          daemon=True),
+                         threading.Thread(target=self._device_worker,
+                                          name="lumenforce-devices", daemon=True)]
+        for thread in self._threads:
+            thread.start()
+
+    def close(self, timeout_s: float = 3.0) -> None:
+        """Stop the workers (a frame being analysed is finished first)."""
+        self._stop.set()
+        for thread in self._threads:
+            thread.join(timeout_s)
+        self._threads = []
+
+    @property
+    def running(self) -> bool:
+        return bool(self._threads) and all(t.is_alive() for t in self._threads)
+
+    # --- reporting --------------------------------------------------------------------------
+    def _error(self, where: str, exc: BaseException) -> None:
+        self.errors[where] = self.errors.get(where, 0) + 1
+        self.last_error = f"{where}: {type(exc).__name__}: {exc}"
+
+    def _set_alarm(self, kind: str, device: str | None, active: bool, message: str) -> None:
+        """Publish an alarm on a change of state (or of message while active)."""
+        with self._alarm_lock:
+            alarm = self._alarms.setdefault((kind, device or ""), _Alarm())
+            if alarm.active == active and (not active or alarm.message == message):
+                return
+            alarm.active, alarm.message = active, message
+            alarm.since_unix_s = time.time() if active else alarm.since_unix_s
+            since = alarm.since_unix_s
+        self.hub.publish(msg.alarm_message(kind, active, message, since, device))
+        if kind == "device" and device is not None and self.on_device_error is not None:
+            try:
+                self.on_device_error(device, message if active else None)
+            except Exception as exc:
+                self._error("on_device_error", exc)
+
+    def alarms(self) -> list[dict[str, Any]]:
+        """Every alarm's state."""
+        with self._alarm_lock:
+            return [{"kind": k, "device": d or None, "active": a.active, "message": a.message,
+                     "since_unix_s": a.since_unix_s} for (k, d), a in self._alarms.items()]
+
+    def stats(self) -> dict[str, Any]:
+        """Loop rate (frames/s over the window), camera rate (from frame times), dropped
+        frames, capture->publish latency and analysis time percentiles (ms)."""
+        done = list(self._done_unix)
+        ft = list(self._frame_t)
+        loop_fps = ((len(done) - 1) / (done[-1] - done[0])
+                    if len(done) >= 2 and done[-1] > done[0] else None)
+        camera_fps = ((ft[-1][0] - ft[0][0]) / (ft[-1][1] - ft[0][1])
+                      if len(ft) >= 2 and ft[-1][1] > ft[0][1] else None)
+        latency, analyze = list(self._latency_ms), list(self._analyze_ms)
+        return {"frames": self.frames, "dropped_frames": self.dropped_frames,
+                "loop_fps": loop_fps, "camera_fps": camera_fps,
+                "latency_p50_ms": _percentile(latency, 50),
+                "latency_p99_ms": _percentile(latency, 99),
+                "analyze_p50_ms": _percentile(analyze, 50),
+                "analyze_p99_ms": _percentile(analyze, 99),
+                "ft_samples": self.ft_samples, "errors": dict(self.errors),
+                "last_error": self.last_error, "running": self.running}
+
+    def health(self) -> dict[str, Any]:
+        """Stats, every device's status and the recorder's health, for /api/health."""
+        devices = []
+        for device in (self.camera, self.ft_sensor):
+            if device is None:
+                continue
+            try:
+                status = device.status()
+                devices.append({"name": status.name, "kind": status.kind, "ok": status.ok,
+                                "message": status.message})
+            except Exception as exc:
+                devices.append({"name": type(device).__name__, "kind": "real", "ok": False,
+                                "message": f"status failed: {exc}"})
+        recorder: dict[str, Any] | None = None
+        health_fn = getattr(self.recorder, "health", None)
+        if callable(health_fn):
+            try:
+                recorder = health_fn()
+            except Exception as exc:
+                recorder = {"error": str(exc)}
+        return {"loop": self.stats(), "devices": devices, "recorder": recorder,
+                "recording_trial": self._recording, "clients": self.hub.clients}
+
+    # --- frame worker -----------------------------------------------------------------------
+    def _next_frame(self) -> Frame | None:
+        wait = getattr(self.camera, "wait_frame", None)
+        if callable(wait):
+            wait(0.1)
+        frame = self.camera.grab()
+        if frame is None and not callable(wait):
+            self._stop.wait(min(0.002, 0.25 / max(self.camera.fps, 1.0)))
+        return frame
+
+    def _frame_worker(self) -> None:
+        while not self._stop.is_set():
+            try:
+                frame = self._next_frame()
+            except Exception as exc:
+                self._error("camera", exc)
+                self._set_alarm("device", "camera", True, f"camera failed: {exc}")
+                self._stop.wait(self.retry_s)
+                continue
+            self._set_alarm("device", "camera", False, "camera ok")
+            if frame is None:
+                continue
+            try:
+                self._process(frame)
+            except Exception as exc:  # a bug in one frame must not stop the loop
+                self._error("analysis", exc)
+                self._analyzer = None  # restart the analysis from a clean state
+                self._stop.wait(0.05)
+
+    def _analyzer_now(self) -> FrameAnalyzer:
+        if self._rebuild.is_set() or self._analyzer is None:
+            self._rebuild.clear()
+            self._analyzer = self.analyzer_factory()
+            with self._map_lock:
+                if self._cf_map is None or self._walls is None:
+                    walls = self._walls
+                    self._cf_map = (WallForceMap(walls, self.live.cf_map_bin_mm)
+                                    if walls is not None else WallForceMap.from_points(
+                                        self._analyzer.boundary_mm, self.live.cf_map_bin_mm))
+        return self._analyzer
+
+    def _rotation(self) -> float | None:
+        if self.robot_telemetry_fn is None:
+            return None
+        try:
+            return float(self.robot_telemetry_fn().rotation_deg)
+        except Exception as exc:
+            self._error("robot", exc)
+            return None
+
+    def _process(self, frame: Frame) -> None:
+        captured = (self.frame_unix_s(frame) if self.frame_unix_s is not None else time.time())
+        analyzer = self._analyzer_now()
+        rotation = self._rotation()
+        result = analyzer.analyze(frame.image, frame.index, frame.t_s, rotation)
+        self._last_image = (frame.index, frame.image)
+        ok = result.status == "ok"
+        over = ok and math.isfinite(result.max_f_N) and result.max_f_N > self.cf_limit_n
+        centerline = None
+        seg = result.segmentation
+        if seg is not None and seg.centerline.found and len(seg.centerline.points_px) >= 2:
+            centerline = msg.decimate_polyline(analyzer.plane.points_to_mm(
+                seg.centerline.points_px), self.live.centerline_step_mm)
+        stress = (msg.bending_stress(result.shape_mm, analyzer.material, rotation)
+                  if ok and result.shape_mm is not None else None)
+        trial = self._recording
+        latency_ms = 1e3 * (time.time() - captured)
+        self.hub.publish(msg.frame_message(
+            result, captured_unix_s=captured, latency_ms=latency_ms, centerline_mm=centerline,
+            stress=stress, over_limit=over, recording_trial=trial))
+        self.latest_result = result
+        self._record_stats(frame, latency_ms, result.seconds)
+        if ok and math.isfinite(result.max_f_N):
+            self._set_alarm("cf_limit", None, over,
+                            f"contact force {'above' if over else 'within'} the limit "
+                            f"{self.cf_limit_n:g} N")
+            if self.on_cf is not None:
+                try:
+                    self.on_cf(float(result.max_f_N), over)
+                except Exception as exc:
+                    self._error("on_cf", exc)
+        if ok and result.contacts:
+            with self._map_lock:
+                if self._cf_map is not None:
+                    xyf = np.array([[c["x_mm"], c["y_mm"], c["f_N"]] for c in result.contacts],
+                                   dtype=float)
+                    self._cf_map.add(xyf[:, 0], xyf[:, 1], xyf[:, 2])
+        if trial is not None and self.recorder is not None:
+            try:
+                self.recorder.add_frame(trial, msg.frame_row(result, latency_ms),
+                                        msg.contact_rows(result))
+            except Exception as exc:
+                self._error("recorder", exc)
+
+    def _record_stats(self, frame: Frame, latency_ms: float, seconds: float) -> None:
+        if self._last_index is not None and frame.index > self._last_index + 1:
+            self.dropped_frames += frame.index - self._last_index - 1
+        self._last_index = frame.index
+        self.frames += 1
+        self._latency_ms.append(latency_ms)
+        self._analyze_ms.append(1e3 * seconds)
+        self._done_unix.append(time.time())
+        self._frame_t.append((frame.index, frame.t_s))
+
+    # --- device worker ----------------------------------------------------------------------
+    def _device_worker(self) -> None:
+        ft_period = 1.0 / (self.ft_sensor.rate_hz if self.ft_sensor is not None else 60.0)
+        tasks: list[tuple[float, Callable[[], None]]] = [(ft_period, self._poll_ft)]
+        if self.robot_telemetry_fn is not None:
+            tasks.append((1.0 / self.robot_rate_hz, self._poll_robot))
+        if self.live.jpeg_rate_hz > 0:
+            tasks.append((1.0 / self.live.jpeg_rate_hz, self._send_image))
+        tasks.append((1.0 / self.live.cf_map_rate_hz, self._send_cf_map))
+        tasks.append((1.0 / self.health_rate_hz, self._send_health))
+        due = [time.monotonic()] * len(tasks)
+        while not self._stop.is_set():
+            now = time.monotonic()
+            for k, (period, task) in enumerate(tasks):
+                if now >= due[k]:
+                    due[k] = max(due[k] + period, now)  # no burst after a stall
+                    task()
+            self._stop.wait(max(0.0, min(due) - time.monotonic()))
+
+    def _poll_ft(self) -> None:
+        if self.ft_sensor is None:
+            return
+        try:
+            samples = self.ft_sensor.read()
+        except Exception as exc:
+            self._error("ft_sensor", exc)
+            self._set_alarm("device", "ft_sensor", True, f"F/T sensor failed: {exc}")
+            self._stop.wait(self.retry_s)
+            return
+        self._set_alarm("device", "ft_sensor", False, "F/T sensor ok")
+        if not samples:
+            return
+        self.ft_samples += len(samples)
+        self.hub.publish(msg.ft_message(samples[-1]))
+        trial = self._recording
+        if trial is not None and self.recorder is not None:
+            try:
+                for sample in samples:
+                    self.recorder.add_resultant(trial, msg.resultant_row(sample))
+            except Exception as exc:
+                self._error("recorder", exc)
+
+    def _poll_robot(self) -> None:
+        assert self.robot_telemetry_fn is not None
+        try:
+            telemetry = self.robot_telemetry_fn()
+        except Exception as exc:
+            self._error("robot", exc)
+            self._set_alarm("device", "robot", True, f"robot failed: {exc}")
+            self._stop.wait(self.retry_s)
+            return
+        self._set_alarm("device", "robot", False, "robot ok")
+        flags: dict[str, Any] = {}
+        if self.robot_flags_fn is not None:
+            try:
+                flags = self.robot_flags_fn()
+            except Exception as exc:
+                self._error("robot_flags", exc)
+        self.hub.publish(msg.robot_message(telemetry, flags))
+        trial = self._recording
+        if trial is not None and self.recorder is not None:
+            try:
+                self.recorder.add_robot(trial, msg.robot_row(telemetry))
+            except Exception as exc:
+                self._error("recorder", exc)
+
+    def _send_image(self) -> None:
+        last = self._last_image
+        analyzer = self._analyzer
+        if last is None or (self.hub.clients == 0):
+            return
+        scale = self._mm_per_px
+        if scale is None and analyzer is not None:
+            probe = analyzer.plane.points_to_mm(np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]]))
+            scale = (float(np.hypot(*(probe[1] - probe[0]))),
+                     float(np.hypot(*(probe[2] - probe[0]))))
+            origin = (float(probe[0, 0]), float(probe[0, 1]))
+        else:
+            origin = (0.0, 0.0)
+        try:
+            self.hub.publish(msg.image_message(last[0], last[1], width_px=self.live.jpeg_width_px,
+                                               quality=self.live.jpeg_quality,
+                                               mm_per_px=scale or (1.0, 1.0), origin_mm=origin))
+        except Exception as exc:
+            self._error("image", exc)
+
+    def _send_cf_map(self) -> None:
+        with self._map_lock:
+            if self._cf_map is None:
+                return
+            points, forces = self._cf_map.snapshot()
+            maximum = self._cf_map.maximum()
+        self.hub.publish(msg.cf_map_message(points, forces, maximum))
+
+    def _send_health(self) -> None:
+        try:
+            self.hub.publish({"type": "health", **_json_safe(self.health())})
+        except Exception as exc:
+            self._error("health", exc)
+
+
+def _json_safe(value: Any) -> Any:
+    """NaN/inf -> None, numpy scalars -> Python, recursively (health dicts)."""
+    if isinstance(value, dict):
+        return {str(k): _json_safe(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_json_safe(v) for v in value]
+    if isinstance(value, np.generic):
+        value = value.item()
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value

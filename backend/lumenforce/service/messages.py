@@ -1,0 +1,238 @@
+"""Builders of the `/ws/live` JSON messages and of the recorder's rows (pure functions).
+
+Every number goes out finite or as null (JSON has no NaN); units are in the names (mm, s, N,
+N*mm, MPa, deg); positions are in the image mm frame (x right, y down). Floats are rounded to
+what a display needs (0.1 um, 0.1 mN) to keep the messages small.
+"""
+
+from __future__ import annotations
+
+import base64
+import math
+from collections.abc import Sequence
+from typing import Any
+
+import cv2
+import numpy as np
+
+from ..analysis.outputs import CONTACT_COLUMNS
+from ..analysis.telemetry import ROBOT_COLUMNS
+from ..core.fem.profile import ArcProfile
+from ..devices.protocols import FTSample, RobotTelemetry
+from ..sim.trial import RESULTANT_COLUMNS
+
+ALARM_KINDS = ("cf_limit", "device", "connection")
+
+
+def num(value: Any, digits: int = 6) -> float | None:
+    """A JSON-safe number: None for None/NaN/inf, else a float rounded to `digits` decimals."""
+    if value is None:
+        return None
+    x = float(value)
+    return round(x, digits) if math.isfinite(x) else None
+
+
+def cell(value: Any) -> Any:
+    """A recorder cell: NaN/inf floats become None, numpy scalars plain Python."""
+    if isinstance(value, np.generic):
+        value = value.item()
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+def decimate_polyline(points: np.ndarray, step_mm: float) -> np.ndarray:
+    """The polyline (n, 2) thinned to points at least step_mm apart along it (first and last
+    points kept)."""
+    p = np.asarray(points, dtype=float).reshape(-1, 2)
+    if len(p) <= 2 or step_mm <= 0:
+        return p
+    arc = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(p, axis=0).T))])
+    bucket = np.floor(arc / step_mm).astype(np.int64)
+    keep = np.flatnonzero(np.diff(bucket, prepend=-1) > 0)  # first point of every bucket
+    if keep[-1] != len(p) - 1:
+        if arc[-1] - arc[keep[-1]] < 0.5 * step_mm and len(keep) > 1:
+            keep = keep[:-1]
+        keep = np.append(keep, len(p) - 1)
+    return p[keep]
+
+
+def bending_stress(shape_mm: np.ndarray, material: dict[str, Any],
+                   rotation_deg: float | None = None) -> np.ndarray:
+    """Bending stress along a model shape: (m, 2) rows [s_mm, MPa] at the interior nodes.
+
+    shape_mm: (n, 3) [s, x, y] nodes of the FEM shape (base first). The moment is
+    M = EI(s) (kappa(s) - kappa0(s)), kappa from the turn of the chords between nodes, kappa0
+    the rest curvature (turned by rotation_deg as the solver does); stress = |M| (d/2) / I with
+    I = pi d^4 / 64 of the outer diameter, the solver's max_stress_MPa formula.
+    """
+    shape = np.asarray(shape_mm, dtype=float)
+    if shape.ndim != 2 or len(shape) < 3:
+        return np.zeros((0, 2))
+    s, xy = shape[:, 0], shape[:, 1:3]
+    length = float(s[-1])
+    chord = np.diff(xy, axis=0)
+    h = np.diff(s)  # arc length between nodes (the chords are a little shorter)
+    angle = np.unwrap(np.arctan2(chord[:, 1], chord[:, 0]))
+    kappa = np.diff(angle) / np.maximum(0.5 * (h[:-1] + h[1:]), 1e-12)
+    s_mid = s[1:-1]
+    ei = ArcProfile.from_tip_table(np.asarray(material["ei_profile"], float), length)(s_mid)
+    table = material.get("rest_curvature")
+    kappa0 = np.zeros_like(s_mid)
+    if table:
+        turn = 1.0 if rotation_deg is None else math.cos(math.radians(rotation_deg))
+        kappa0 = ArcProfile.from_tip_table(np.asarray(table, float), length)(s_mid) * turn
+    d = float(material.get("diameter_mm", 0.89))
+    stress = np.abs(ei * (kappa - kappa0)) * (0.5 * d) / (math.pi * d**4 / 64.0)
+    return np.column_stack([s_mid, stress])
+
+
+def contact_sum(contacts: Sequence[dict[str, Any]]) -> tuple[float, float]:
+    """(fx, fy) N: the vector sum of the estimated contact forces as forces ON THE PHANTOM
+    (the contacts carry the wall's force on the wire: the phantom gets the opposite), the
+    quantity the F/T sensor under the phantom measures."""
+    fx = -sum(float(c["fx_N"]) for c in contacts)
+    fy = -sum(float(c["fy_N"]) for c in contacts)
+    return fx, fy
+
+
+def frame_message(result: Any, *, captured_unix_s: float, latency_ms: float,
+                  centerline_mm: np.ndarray | None, stress: np.ndarray | None,
+                  over_limit: bool, recording_trial: int | None) -> dict[str, Any]:
+    """The "frame" message of one FrameResult (see the module docstring for units)."""
+    ok = result.status == "ok"
+    contacts = [{"id": int(c["contact_id"]), "x_mm": num(c["x_mm"], 4),
+                 "y_mm": num(c["y_mm"], 4), "fx_N": num(c["fx_N"]), "fy_N": num(c["fy_N"]),
+                 "f_N": num(c["f_N"]), "fn_N": num(c["fn_N"]), "ft_N": num(c["ft_N"]),
+                 "s_mm": num(c["s_mm"], 3)} for c in result.contacts]
+    sum_fx, sum_fy = contact_sum(result.contacts) if ok else (math.nan, math.nan)
+    tip = [num(result.tip_mm[0], 4), num(result.tip_mm[1], 4)]
+    return {
+        "type": "frame", "frame": int(result.index), "t_s": num(result.t_s),
+        "captured_unix_s": num(captured_unix_s), "status": result.status,
+        "message": result.message, "latency_ms": num(latency_ms, 3),
+        "centerline_mm": ([] if centerline_mm is None
+                          else np.round(np.asarray(centerline_mm, float), 3).tolist()),
+        "tip_mm": tip if None not in tip else None,
+        "contacts": contacts,
+        "max_f_N": num(result.max_f_N), "max_stress_MPa": num(result.max_stress_MPa, 3),
+        "stress_MPa": ([] if stress is None else np.round(stress, 3).tolist()),
+        "shape_rmse_mm": num(result.shape_rmse_mm, 4),
+        "length_mm": num(result.length_mm, 3),
+        "sum_fx_N": num(sum_fx), "sum_fy_N": num(sum_fy),
+        "over_limit": bool(over_limit), "recording_trial": recording_trial,
+    }
+
+
+def frame_row(result: Any, latency_ms: float) -> dict[str, Any]:
+    """The recorder's frame row: frames.csv columns + deflection_mm, sum_fx_N, sum_fy_N,
+    latency_ms (NaN -> None)."""
+    ok = result.status == "ok"
+    sum_fx, sum_fy = contact_sum(result.contacts) if ok else (None, None)
+    row = {"frame": int(result.index), "t_s": result.t_s, "status": result.status,
+           "length_mm": result.length_mm, "tip_x_mm": result.tip_mm[0],
+           "tip_y_mm": result.tip_mm[1], "n_contacts": len(result.contacts) if ok else None,
+           "max_f_N": result.max_f_N, "max_stress_MPa": result.max_stress_MPa,
+           "shape_rmse_mm": result.shape_rmse_mm, "shape_maxe_mm": result.shape_maxe_mm,
+           "seconds": result.seconds, "deflection_mm": result.deflection_mm,
+           "sum_fx_N": sum_fx, "sum_fy_N": sum_fy, "latency_ms": latency_ms}
+    return {k: cell(v) for k, v in row.items()}
+
+
+def contact_rows(result: Any) -> list[dict[str, Any]]:
+    """The recorder's contact rows (CONTACT_COLUMNS) of one FrameResult."""
+    return [{"frame": int(result.index), "t_s": cell(result.t_s),
+             **{k: cell(c[k]) for k in CONTACT_COLUMNS[2:]}} for c in result.contacts]
+
+
+def ft_message(sample: FTSample) -> dict[str, Any]:
+    """The "ft" message: one F/T sample (N, N*mm) and its force magnitude f_N."""
+    f = math.sqrt(sample.fx_N ** 2 + sample.fy_N ** 2 + sample.fz_N ** 2)
+    return {"type": "ft", "t_s": num(sample.t_s), "fx_N": num(sample.fx_N),
+            "fy_N": num(sample.fy_N), "fz_N": num(sample.fz_N), "tx_Nmm": num(sample.tx_Nmm, 4),
+            "ty_Nmm": num(sample.ty_Nmm, 4), "tz_Nmm": num(sample.tz_Nmm, 4), "f_N": num(f)}
+
+
+def resultant_row(sample: FTSample) -> dict[str, Any]:
+    """The recorder's resultant row (RESULTANT_COLUMNS)."""
+    return dict(zip(RESULTANT_COLUMNS, (cell(sample.t_s), *map(cell, sample.as_tuple())),
+                    strict=True))
+
+
+def robot_message(telemetry: RobotTelemetry, flags: dict[str, Any] | None = None
+                  ) -> dict[str, Any]:
+    """The "robot" message: measured telemetry plus the jog controller's flags (jog_active,
+    estop, insert_blocked; False when there is no controller)."""
+    extra = {"jog_active": False, "estop": False, "insert_blocked": False, **(flags or {})}
+    return {"type": "robot", "t_s": num(telemetry.t_s),
+            "insertion_mm": num(telemetry.insertion_mm, 4),
+            "rotation_deg": num(telemetry.rotation_deg, 3),
+            "insertion_mm_s": num(telemetry.insertion_mm_s, 4),
+            "rotation_deg_s": num(telemetry.rotation_deg_s, 3), "state": telemetry.state,
+            "message": telemetry.message, **extra}
+
+
+def robot_row(telemetry: RobotTelemetry) -> dict[str, Any]:
+    """The recorder's robot row (ROBOT_COLUMNS + state)."""
+    row = {k: cell(getattr(telemetry, k)) for k in ROBOT_COLUMNS}
+    row["state"] = telemetry.state
+    return row
+
+
+def alarm_message(kind: str, active: bool, message: str, since_unix_s: float | None,
+                  device: str | None = None) -> dict[str, Any]:
+    """An "alarm" message; kind cf_limit, device or connection (device: which one)."""
+    if kind not in ALARM_KINDS:
+        raise ValueError(f"alarm kind must be one of {ALARM_KINDS}, got {kind!r}")
+    out = {"type": "alarm", "kind": kind, "active": bool(active), "message": message,
+           "since_unix_s": num(since_unix_s)}
+    if device is not None:
+        out["device"] = device
+    return out
+
+
+def encode_jpeg(image: np.ndarray, width_px: int, quality: int) -> tuple[bytes, int, int]:
+    """A (H, W) uint8 frame downscaled to width_px (never up) and JPEG-encoded: (bytes,
+    width, height). INTER_AREA resampling: cheap and alias-free (~2 ms for 1080p -> 640)."""
+    h, w = image.shape[:2]
+    if width_px < w:
+        height = max(1, round(h * width_px / w))
+        image = cv2.resize(image, (width_px, height), interpolation=cv2.INTER_AREA)
+    ok, buffer = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
+    if not ok:
+        raise ValueError("JPEG encoding failed")
+    return buffer.tobytes(), int(image.shape[1]), int(image.shape[0])
+
+
+def image_message(frame_index: int, image: np.ndarray, *, width_px: int, quality: int,
+                  mm_per_px: tuple[float, float], origin_mm: tuple[float, float] = (0.0, 0.0)
+                  ) -> dict[str, Any]:
+    """The "image" message: the downscaled frame as base64 JPEG; mm_per_px_x/y are the mm of
+    one pixel OF THE SENT IMAGE (the frame's scale times the downscale factor)."""
+    data, width, height = encode_jpeg(image, width_px, quality)
+    factor_x = image.shape[1] / width
+    factor_y = image.shape[0] / height
+    return {"type": "image", "frame": int(frame_index),
+            "jpeg_b64": base64.b64encode(data).decode("ascii"), "width": width,
+            "height": height, "mm_per_px_x": num(mm_per_px[0] * factor_x, 8),
+            "mm_per_px_y": num(mm_per_px[1] * factor_y, 8),
+            "origin_mm": [num(origin_mm[0], 4), num(origin_mm[1], 4)]}
+
+
+def cf_map_message(points_mm: np.ndarray, f_N: np.ndarray,
+                   maximum: tuple[float, float, float] | None) -> dict[str, Any]:
+    """The "cf_map" message: wall bins hit so far and their maximal CF."""
+    return {"type": "cf_map", "points_mm": np.round(np.asarray(points_mm, float), 3).tolist(),
+            "f_N": [num(f) for f in np.asarray(f_N, float)],
+            "max": (None if maximum is None else
+                    {"x_mm": num(maximum[0], 3), "y_mm": num(maximum[1], 3),
+                     "f_N": num(maximum[2])})}
+
+
+def hello_message(role: str, wall_mm: Sequence[np.ndarray], cf_limit_n: float
+                  ) -> dict[str, Any]:
+    """The first message on a connection: the client's role, the vessel wall polylines and
+    the CF limit."""
+    return {"type": "hello", "role": role,
+            "wall_mm": [np.round(np.asarray(p, float), 3).tolist() for p in wall_mm],
+            "cf_limit_N": num(cf_limit_n)}
