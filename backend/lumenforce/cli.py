@@ -18,6 +18,11 @@ app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_
                   "beam model.")
 bench_app = typer.Typer(no_args_is_help=True, help="Benchmarks (medians of repeated runs).")
 app.add_typer(bench_app, name="bench")
+db_app = typer.Typer(no_args_is_help=True, help="The trial database (Alembic migrations).")
+app.add_typer(db_app, name="db")
+
+ConfigOption = Annotated[Path | None, typer.Option(
+    "--config", metavar="RIG.toml", help="Rig config (default: the digital twin).")]
 
 
 class UsageFailure(LumenForceError):
@@ -174,6 +179,68 @@ def compare(
         raise UsageFailure(f"--match-mm must be > 0, got {match_mm}")
     result = compare_contacts(read_contacts(truth), read_contacts(estimate), match_mm)
     typer.echo(json.dumps(result.as_dict(), indent=1))
+
+
+@app.command()
+def serve(
+    config: ConfigOption = None,
+    host: Annotated[str | None, typer.Option(help="Bind address (default [server] host, "
+                                             "127.0.0.1).")] = None,
+    port: Annotated[int | None, typer.Option(help="Port (default [server] port, 8000).")
+                    ] = None,
+) -> None:
+    """The monitoring service and dashboard: live capture -> segment -> solve, trials, robot
+    jog. With no config it runs on the built-in digital twin."""
+    import uvicorn
+
+    from .service.app import create_app
+    from .service.auth import Role
+    from .service.config import load_rig_config
+    from .service.runtime import Runtime
+
+    rig = load_rig_config(config)
+    if host is not None or port is not None:
+        server = rig.server.model_copy(update={k: v for k, v in (("host", host), ("port", port))
+                                               if v is not None})
+        rig = rig.model_copy(update={"server": server})
+    runtime = Runtime(rig)
+    application = create_app(runtime)
+    devices = ", ".join(f"{name} {getattr(rig, name).driver}"
+                        for name in ("camera", "robot", "ft_sensor"))
+    typer.echo(f"LumenForce on {devices}; data in {rig.server.data_dir}", err=True)
+    typer.echo(f"dashboard (operator): {runtime.dashboard_url(Role.operator)}", err=True)
+    typer.echo(f"viewer:     {runtime.dashboard_url(Role.viewer)}", err=True)
+    typer.echo(f"researcher: {runtime.dashboard_url(Role.researcher)}", err=True)
+    uvicorn.run(application, host=rig.server.host, port=rig.server.port, workers=1,
+                log_level="warning")
+
+
+@db_app.command("upgrade")
+def db_upgrade(
+    config: ConfigOption = None,
+    revision: Annotated[str, typer.Argument(help="Target revision.")] = "head",
+) -> None:
+    """Apply the migrations up to REVISION (the service also does this at start)."""
+    from .service.config import load_rig_config
+    from .service.storage.db import upgrade_from_config
+
+    rig = load_rig_config(config)
+    reached = upgrade_from_config(rig, revision)
+    typer.echo(f"{rig.database_url()}: at revision {reached or 'base (no tables)'}")
+
+
+@db_app.command("downgrade")
+def db_downgrade(
+    revision: Annotated[str, typer.Argument(help="Target revision ('base': empty).")],
+    config: ConfigOption = None,
+) -> None:
+    """Revert the migrations down to REVISION."""
+    from .service.config import load_rig_config
+    from .service.storage.db import downgrade_from_config
+
+    rig = load_rig_config(config)
+    reached = downgrade_from_config(rig, revision)
+    typer.echo(f"{rig.database_url()}: at revision {reached or 'base (no tables)'}")
 
 
 @app.command()

@@ -1,0 +1,159 @@
+"""The FastAPI app of `lumenforce serve`: `create_app(runtime)`.
+
+The lifespan starts the Runtime (database, devices, loop) and closes it on shutdown. Every
+error leaves as JSON `{"detail": "..."}` naming the problem: bad input is a 4xx (malformed
+JSON 400, wrong types or values 422, unknown ids 404, state conflicts 409, oversized bodies
+413); a failing device is a 503. The dashboard (frontend/) is served at / when it exists.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
+from pathlib import Path
+from typing import Any
+
+from fastapi import FastAPI, Request, status
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse
+from fastapi.staticfiles import StaticFiles
+from starlette.types import ASGIApp, Receive, Scope, Send
+
+from lumenforce import __version__
+from lumenforce.analysis.config import TrialConfigError
+from lumenforce.devices.protocols import DeviceError, DeviceStateError, DeviceValueError
+from lumenforce.errors import FieldError, LumenForceError
+from lumenforce.service.jog import JogStateError, JogValueError
+from lumenforce.service.routes import configuration, health, live, robot, trials
+from lumenforce.service.runtime import Runtime, RuntimeStateError
+from lumenforce.service.storage.errors import (
+    StorageError,
+    TrialNotFound,
+    TrialStateError,
+    TrialValueError,
+)
+
+log = logging.getLogger(__name__)
+
+FRONTEND_DIR = Path(__file__).resolve().parents[3] / "frontend"
+"""The repository's frontend/ folder (backend/lumenforce/service/app.py -> repo root)."""
+
+# (error class, HTTP status), most specific first
+ERROR_STATUS: tuple[tuple[type[Exception], int], ...] = (
+    (TrialNotFound, status.HTTP_404_NOT_FOUND),
+    (TrialStateError, status.HTTP_409_CONFLICT),
+    (TrialValueError, status.HTTP_422_UNPROCESSABLE_CONTENT),
+    (StorageError, status.HTTP_503_SERVICE_UNAVAILABLE),
+    (JogValueError, status.HTTP_422_UNPROCESSABLE_CONTENT),
+    (JogStateError, status.HTTP_409_CONFLICT),
+    (DeviceValueError, status.HTTP_422_UNPROCESSABLE_CONTENT),
+    (DeviceStateError, status.HTTP_409_CONFLICT),
+    (DeviceError, status.HTTP_503_SERVICE_UNAVAILABLE),
+    (RuntimeStateError, status.HTTP_409_CONFLICT),
+    (TrialConfigError, status.HTTP_422_UNPROCESSABLE_CONTENT),
+    (FieldError, status.HTTP_422_UNPROCESSABLE_CONTENT),
+    (LumenForceError, status.HTTP_400_BAD_REQUEST),
+)
+
+
+def status_of(exc: Exception) -> int:
+    """The HTTP status of one of our errors."""
+    for cls, code in ERROR_STATUS:
+        if isinstance(exc, cls):
+            return code
+    return status.HTTP_500_INTERNAL_SERVER_ERROR
+
+
+def _where(loc: tuple[Any, ...]) -> str:
+    parts = [str(p) for p in loc if p != "body"]
+    return ".".join(parts) if parts else "body"
+
+
+def describe_request_error(exc: RequestValidationError) -> tuple[int, str]:
+    """(status, message): malformed JSON is a 400, everything else a 422 naming the field."""
+    errors = list(exc.errors())
+    for err in errors:
+        if err.get("type") == "json_invalid":
+            reason = (err.get("ctx") or {}).get("error", "invalid JSON")
+            return status.HTTP_400_BAD_REQUEST, f"malformed JSON body: {reason}"
+    parts = []
+    for err in errors[:3]:
+        where = _where(tuple(err.get("loc", ())))
+        got = f" (got {err['input']!r})" if "input" in err and err["type"] != "missing" else ""
+        if err.get("type") == "missing" and tuple(err.get("loc", ())) == ("body",):
+            parts.append("body: a JSON body is required")
+            continue
+        parts.append(f"{where}: {err.get('msg', 'invalid')}{got}")
+    more = f" (and {len(errors) - 3} more problem(s))" if len(errors) > 3 else ""
+    return status.HTTP_422_UNPROCESSABLE_CONTENT, "; ".join(parts)[:2000] + more
+
+
+class BodySizeLimit:
+    """Refuse a request whose declared Content-Length exceeds `max_bytes` (413) before it is
+    read; routes that take uploads also count the streamed bytes."""
+
+    def __init__(self, app: ASGIApp, max_bytes: int) -> None:
+        self.app = app
+        self.max_bytes = max_bytes
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] == "http":
+            length = dict(scope.get("headers") or []).get(b"content-length")
+            too_big: str | None = None
+            if length is not None:
+                try:
+                    too_big = (f"request body of {int(length)} bytes is larger than "
+                               f"server.max_upload_bytes = {self.max_bytes} bytes"
+                               if int(length) > self.max_bytes else None)
+                except ValueError:
+                    too_big = "Content-Length is not a number"
+            if too_big is not None:
+                code = 413 if too_big.startswith("request") else 400
+                await JSONResponse({"detail": too_big}, status_code=code)(scope, receive, send)
+                return
+        await self.app(scope, receive, send)
+
+
+def _install_error_handlers(app: FastAPI) -> None:
+    async def validation(_: Request, exc: Exception) -> JSONResponse:
+        assert isinstance(exc, RequestValidationError)
+        code, message = describe_request_error(exc)
+        return JSONResponse({"detail": message}, status_code=code)
+
+    async def ours(request: Request, exc: Exception) -> JSONResponse:
+        code = status_of(exc)
+        if code >= 500:
+            log.warning("%s %s: %s", request.method, request.url.path, exc)
+        return JSONResponse({"detail": str(exc) or type(exc).__name__}, status_code=code)
+
+    app.add_exception_handler(RequestValidationError, validation)
+    app.add_exception_handler(LumenForceError, ours)
+
+
+def create_app(runtime: Runtime, frontend_dir: Path | None = FRONTEND_DIR) -> FastAPI:
+    """The service's ASGI app on `runtime` (started by the lifespan, closed on shutdown).
+    frontend_dir: served at / when it holds an index.html (None: no dashboard)."""
+
+    @asynccontextmanager
+    async def lifespan(_: FastAPI) -> AsyncIterator[None]:
+        runtime.start()
+        try:
+            yield
+        finally:
+            runtime.close()
+
+    app = FastAPI(title="LumenForce", version=__version__, lifespan=lifespan,
+                  summary="Live guidewire contact forces, robot jog and trial recording",
+                  description="Bearer tokens: viewer (dashboard), operator (robot, trials, "
+                              "configuration), researcher (downloads, reports). Websocket: "
+                              "/ws/live?token=<token>.")
+    app.state.runtime = runtime
+    _install_error_handlers(app)
+    for module in (health, trials, robot, configuration, live):
+        app.include_router(module.router)
+    app.add_middleware(BodySizeLimit, max_bytes=runtime.max_upload_bytes)
+    if frontend_dir is not None and (frontend_dir / "index.html").is_file():
+        app.mount("/", StaticFiles(directory=frontend_dir, html=True), name="frontend")
+    return app
+

@@ -1,0 +1,151 @@
+"""Configuration the operator changes while the service runs: calibration, guidewire profile
+(built-in or an uploaded EI CSV), segmentation, roadmap recapture and the CF limit. Changes
+apply to the next analysed frame; they are not written back to RIG.toml."""
+
+from __future__ import annotations
+
+import json
+from typing import Annotated, Any
+
+from fastapi import APIRouter, Body, HTTPException, Query, Request, status
+from pydantic import ValidationError
+from starlette.concurrency import run_in_threadpool
+
+from lumenforce.analysis.config import describe_validation_error
+from lumenforce.core.profiles import ALIASES, PROFILES
+from lumenforce.service.routes.deps import Operator, RuntimeDep, Viewer
+from lumenforce.service.schemas import (
+    CalibrationIn,
+    CalibrationPublic,
+    GuidewireProfileIn,
+    GuidewirePublic,
+    Problem,
+    RoadmapPublic,
+    SafetyIn,
+    SafetyPublic,
+    SegmentationPublic,
+)
+
+router = APIRouter(prefix="/api/config", tags=["configuration"],
+                   responses={401: {"model": Problem}, 403: {"model": Problem}})
+_BAD: dict[int | str, dict[str, Any]] = {code: {"model": Problem} for code in (400, 413, 422)}
+
+
+@router.get("/calibration", response_model=CalibrationPublic, summary="Calibration in use")
+def get_calibration(runtime: RuntimeDep, _: Viewer) -> CalibrationPublic:
+    return CalibrationPublic.model_validate(runtime.calibration_info())
+
+
+@router.put("/calibration", response_model=CalibrationPublic, responses=_BAD,
+            summary="Set the pixel -> mm calibration")
+def put_calibration(body: CalibrationIn, runtime: RuntimeDep, _: Operator
+                    ) -> CalibrationPublic:
+    """A scale {"mm_per_px": s} or a plane homography {"homography": [[..],[..],[..]]}."""
+    runtime.set_calibration(body.model_dump(exclude_none=True))
+    return CalibrationPublic.model_validate(runtime.calibration_info())
+
+
+@router.get("/guidewire", response_model=GuidewirePublic, summary="Guidewire profile in use")
+def get_guidewire(runtime: RuntimeDep, _: Viewer) -> GuidewirePublic:
+    return GuidewirePublic.model_validate(runtime.guidewire_info())
+
+
+async def _read_limited(request: Request, limit: int) -> bytes:
+    """The request body; 413 as soon as it exceeds `limit` bytes."""
+    chunks: list[bytes] = []
+    size = 0
+    async for chunk in request.stream():
+        size += len(chunk)
+        if size > limit:
+            raise HTTPException(status.HTTP_413_CONTENT_TOO_LARGE,
+                                f"upload larger than server.max_upload_bytes = {limit} bytes")
+        chunks.append(chunk)
+    return b"".join(chunks)
+
+
+_GUIDEWIRE_BODY: dict[str, Any] = {"requestBody": {"required": True, "content": {
+    "text/csv": {"schema": {"type": "string"}, "example":
+                 "distance_from_tip_mm,ei_Nmm2\n0,3.5\n30,150\n"},
+    "application/json": {"schema": GuidewireProfileIn.model_json_schema()}}}}
+
+
+@router.put("/guidewire", response_model=GuidewirePublic, responses=_BAD,
+            openapi_extra=_GUIDEWIRE_BODY, summary="Set the guidewire profile")
+async def put_guidewire(request: Request, runtime: RuntimeDep, _: Operator,
+                        diameter_mm: Annotated[float | None, Query(gt=0, le=5)] = None,
+                        name: Annotated[str | None, Query(max_length=100)] = None
+                        ) -> GuidewirePublic:
+    """Upload an EI profile CSV (`Content-Type: text/csv`, columns distance_from_tip_mm,
+    ei_Nmm2; `?diameter_mm=` the outer diameter) or choose a built-in profile with JSON
+    {"profile": name, "diameter_mm": d}. A bad CSV is a 400 naming the line and column."""
+    kind = request.headers.get("content-type", "").split(";")[0].strip().lower()
+    data = await _read_limited(request, runtime.max_upload_bytes)
+    if kind == "application/json":
+        try:
+            choice = GuidewireProfileIn.model_validate(json.loads(data))
+        except json.JSONDecodeError as exc:
+            raise HTTPException(400, f"malformed JSON: {exc}") from None
+        except ValidationError as exc:
+            raise HTTPException(422, _first_error(exc)) from None
+        if choice.profile not in PROFILES and choice.profile not in ALIASES:
+            known = ", ".join(sorted({*PROFILES, *ALIASES}))
+            raise HTTPException(422, f"profile: unknown built-in profile {choice.profile!r}; "
+                                f"known: {known} (upload a CSV as text/csv instead)")
+        info = await _in_thread(runtime.set_builtin_guidewire, choice.profile,
+                                choice.diameter_mm if choice.diameter_mm else diameter_mm)
+    elif kind in ("text/csv", "text/plain", "application/octet-stream"):
+        if not data.strip():
+            raise HTTPException(400, "empty upload: send the EI CSV as the request body")
+        info = await _in_thread(runtime.set_guidewire_csv, data, diameter_mm, name)
+    else:
+        raise HTTPException(status.HTTP_415_UNSUPPORTED_MEDIA_TYPE,
+                            f"Content-Type {kind or 'missing'!r}: send text/csv (an EI CSV) "
+                            "or application/json ({\"profile\": ...})")
+    return GuidewirePublic.model_validate(info)
+
+
+async def _in_thread(fn: Any, *args: Any) -> Any:
+    return await run_in_threadpool(fn, *args)
+
+
+def _first_error(exc: ValidationError) -> str:
+    key, reason = describe_validation_error(exc)
+    return f"{key}: {reason}" if key else reason
+
+
+@router.get("/segmentation", response_model=SegmentationPublic,
+            summary="Segmentation settings in use")
+def get_segmentation(runtime: RuntimeDep, _: Viewer) -> SegmentationPublic:
+    return SegmentationPublic.model_validate(runtime.segmentation_info())
+
+
+@router.put("/segmentation", response_model=SegmentationPublic, responses=_BAD,
+            summary="Change segmentation settings")
+def put_segmentation(runtime: RuntimeDep, _: Operator,
+                     body: Annotated[dict[str, Any], Body(examples=[{
+                         "wire_threshold": "otsu", "contact_distance_px": 3.0}])]
+                     ) -> SegmentationPublic:
+    """The keys given replace the present ones (the keys of TRIAL.toml [segmentation] except
+    roadmap: POST /api/config/roadmap recaptures it); unknown keys are refused."""
+    return SegmentationPublic.model_validate(runtime.set_segmentation(body))
+
+
+@router.post("/roadmap", response_model=RoadmapPublic, responses=_BAD,
+             summary="Recapture the roadmap (empty vessel)")
+def recapture_roadmap(runtime: RuntimeDep, _: Operator) -> RoadmapPublic:
+    """Take the roadmap (the vessel without the wire) from the camera now: the twin renders
+    its empty vessel; a real camera's newest frame is used, so retract the wire first."""
+    return RoadmapPublic.model_validate(runtime.recapture_roadmap())
+
+
+@router.get("/safety", response_model=SafetyPublic, summary="CF limit")
+def get_safety(runtime: RuntimeDep, _: Viewer) -> SafetyPublic:
+    return SafetyPublic.model_validate(runtime.safety_info())
+
+
+@router.put("/safety", response_model=SafetyPublic, responses=_BAD, summary="Set the CF limit")
+def put_safety(body: SafetyIn, runtime: RuntimeDep, _: Operator) -> SafetyPublic:
+    """cf_limit_N (N) and stop_on_limit: above the limit an alarm goes out and, if set,
+    insertion stops and only retraction is accepted until the force falls."""
+    runtime.set_safety(body.cf_limit_N, body.stop_on_limit)
+    return SafetyPublic.model_validate(runtime.safety_info())

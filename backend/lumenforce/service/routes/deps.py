@@ -1,0 +1,46 @@
+"""Shared route dependencies: the Runtime of the app and the role checks."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Annotated
+
+from fastapi import Depends, HTTPException, Request, status
+from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
+
+from lumenforce.service.auth import OPERATE, RESEARCH, VIEW, Role
+from lumenforce.service.runtime import Runtime
+
+_bearer = HTTPBearer(auto_error=False, description="the token of a role (see tokens.json)")
+
+
+def get_runtime(request: Request) -> Runtime:
+    """The Runtime the app was made with."""
+    runtime: Runtime = request.app.state.runtime
+    return runtime
+
+
+def _require(allowed: frozenset[Role], what: str) -> Callable[..., Role]:
+    def check(request: Request, credentials: Annotated[
+            HTTPAuthorizationCredentials | None, Depends(_bearer)]) -> Role:
+        if credentials is None:
+            raise HTTPException(status.HTTP_401_UNAUTHORIZED,
+                                "no token: send 'Authorization: Bearer <token>'",
+                                headers={"WWW-Authenticate": "Bearer"})
+        role = get_runtime(request).tokens.role_of(credentials.credentials)
+        if role is None:
+            raise HTTPException(status.HTTP_401_UNAUTHORIZED, "unknown token",
+                                headers={"WWW-Authenticate": "Bearer"})
+        if role not in allowed:
+            raise HTTPException(status.HTTP_403_FORBIDDEN,
+                                f"role {role.value} may not {what}; needs "
+                                f"{' or '.join(sorted(r.value for r in allowed))}")
+        return role
+    return check
+
+
+RuntimeDep = Annotated[Runtime, Depends(get_runtime)]
+Viewer = Annotated[Role, Depends(_require(VIEW, "view"))]
+Operator = Annotated[Role, Depends(_require(OPERATE, "drive the robot, run trials or change "
+                                                      "the configuration"))]
+Researcher = Annotated[Role, Depends(_require(RESEARCH, "download data or reports"))]

@@ -1,0 +1,127 @@
+"""Trials: create, list, start and stop recording, delete, summary, CSV downloads, and the
+per-target report (the paper's Table I)."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import asdict
+from typing import Annotated, Any, Literal
+
+from fastapi import APIRouter, Path, status
+from fastapi.responses import StreamingResponse
+
+from lumenforce.service.routes.deps import Operator, Researcher, RuntimeDep, Viewer
+from lumenforce.service.schemas import (
+    Problem,
+    TargetReport,
+    TrialCreate,
+    TrialPublic,
+    TrialSummary,
+)
+
+router = APIRouter(prefix="/api", tags=["trials"],
+                   responses={401: {"model": Problem}, 403: {"model": Problem}})
+Responses = dict[int | str, dict[str, Any]]
+_NOT_FOUND: Responses = {404: {"model": Problem, "description": "no trial with that id"}}
+_STATE: Responses = {409: {"model": Problem, "description": "not allowed in the trial's state"}}
+
+TrialId = Annotated[int, Path(ge=1, le=2**62, description="the trial's id")]
+Table = Literal["contacts", "frames", "resultant", "robot"]
+
+
+def _public(info: object) -> TrialPublic:
+    return TrialPublic.model_validate(asdict(info))  # type: ignore[call-overload]
+
+
+@router.post("/trials", response_model=TrialPublic, status_code=status.HTTP_201_CREATED,
+             summary="Create a trial")
+def create_trial(body: TrialCreate, runtime: RuntimeDep, _: Operator) -> TrialPublic:
+    """A new trial (status "created"); POST .../start begins recording."""
+    return _public(runtime.store.create_trial(body.target, body.guidewire, body.operator,
+                                              body.notes))
+
+
+@router.get("/trials", response_model=list[TrialPublic], summary="List the trials")
+def list_trials(runtime: RuntimeDep, _: Viewer) -> list[TrialPublic]:
+    return [_public(t) for t in runtime.store.list_trials()]
+
+
+@router.get("/trials/{trial_id}", response_model=TrialPublic, responses=_NOT_FOUND,
+            summary="One trial")
+def get_trial(trial_id: TrialId, runtime: RuntimeDep, _: Viewer) -> TrialPublic:
+    return _public(runtime.store.get_trial(trial_id))
+
+
+@router.post("/trials/{trial_id}/start", response_model=TrialPublic,
+             responses={**_NOT_FOUND, **_STATE}, summary="Start recording a trial")
+def start_trial(trial_id: TrialId, runtime: RuntimeDep, _: Operator) -> TrialPublic:
+    """Only a created trial starts, and only one trial records at a time (409 otherwise)."""
+    return _public(runtime.start_trial(trial_id))
+
+
+@router.post("/trials/{trial_id}/stop", response_model=TrialPublic,
+             responses={**_NOT_FOUND, **_STATE}, summary="Stop recording a trial")
+def stop_trial(trial_id: TrialId, runtime: RuntimeDep, _: Operator) -> TrialPublic:
+    """Stop recording; the buffered rows are committed before the trial is marked stopped."""
+    return _public(runtime.stop_trial(trial_id))
+
+
+@router.delete("/trials/{trial_id}", status_code=status.HTTP_204_NO_CONTENT,
+               responses={**_NOT_FOUND, **_STATE}, summary="Delete a trial and its data")
+def delete_trial(trial_id: TrialId, runtime: RuntimeDep, _: Operator) -> None:
+    """Not while it records (409)."""
+    runtime.store.delete_trial(trial_id)
+
+
+@router.get("/trials/{trial_id}/summary", response_model=TrialSummary, responses=_NOT_FOUND,
+            summary="Table I and II metrics of a trial")
+def trial_summary(trial_id: TrialId, runtime: RuntimeDep, _: Viewer) -> TrialSummary:
+    """Contact force (max, mean, integral), F/T resultant (max, mean, integral), length,
+    deflection, shape error and the estimate-vs-sensor consistency."""
+    return TrialSummary.model_validate(runtime.store.summary(trial_id))
+
+
+def _lines(lines: Iterator[str]) -> Iterator[str]:
+    for line in lines:
+        yield line if line.endswith("\n") else line + "\n"
+
+
+def _csv(runtime: RuntimeDep, trial_id: int, table: Table) -> StreamingResponse:
+    lines = runtime.store.csv_lines(trial_id, table)  # checks the trial before streaming
+    return StreamingResponse(
+        _lines(lines), media_type="text/csv",
+        headers={"Content-Disposition": f'attachment; filename="trial-{trial_id}-{table}.csv"'})
+
+
+_CSV: Responses = {200: {"content": {"text/csv": {}}, "description": "CSV, header first"},
+                   **_NOT_FOUND}
+
+
+@router.get("/trials/{trial_id}/contacts.csv", response_class=StreamingResponse,
+            responses=_CSV, summary="Contacts of a trial (contacts.csv)")
+def contacts_csv(trial_id: TrialId, runtime: RuntimeDep, _: Researcher) -> StreamingResponse:
+    return _csv(runtime, trial_id, "contacts")
+
+
+@router.get("/trials/{trial_id}/frames.csv", response_class=StreamingResponse,
+            responses=_CSV, summary="Frames of a trial (frames.csv)")
+def frames_csv(trial_id: TrialId, runtime: RuntimeDep, _: Researcher) -> StreamingResponse:
+    return _csv(runtime, trial_id, "frames")
+
+
+@router.get("/trials/{trial_id}/resultant.csv", response_class=StreamingResponse,
+            responses=_CSV, summary="F/T resultant of a trial (resultant.csv)")
+def resultant_csv(trial_id: TrialId, runtime: RuntimeDep, _: Researcher) -> StreamingResponse:
+    return _csv(runtime, trial_id, "resultant")
+
+
+@router.get("/trials/{trial_id}/robot.csv", response_class=StreamingResponse,
+            responses=_CSV, summary="Robot telemetry of a trial (robot.csv)")
+def robot_csv(trial_id: TrialId, runtime: RuntimeDep, _: Researcher) -> StreamingResponse:
+    return _csv(runtime, trial_id, "robot")
+
+
+@router.get("/reports/by-target", response_model=list[TargetReport],
+            summary="Mean and STD per target artery (Table I)")
+def report_by_target(runtime: RuntimeDep, _: Researcher) -> list[TargetReport]:
+    return [TargetReport.model_validate(row) for row in runtime.store.report_by_target()]

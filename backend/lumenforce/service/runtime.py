@@ -1,0 +1,451 @@
+"""The Runtime of `lumenforce serve`: config -> database (store + recorder) -> devices (the
+digital twin when simulated) -> FrameAnalyzer -> LiveLoop + Hub, and the jog controller.
+
+`Runtime(config)` only reads or makes the tokens; `start()` opens everything (migrating the
+database and marking trials left recording by a crash as interrupted) and `close()` shuts it
+down in reverse order. Configuration changes from the API (calibration, guidewire,
+segmentation, roadmap, CF limit) are validated by building the new analyzer before the loop
+gets it, so a bad value is refused and the running analysis is never left broken. Nothing is
+printed here: `lumenforce serve` shows the URL and tokens.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from pydantic import ValidationError
+from sqlalchemy import Engine
+
+from lumenforce.analysis.config import (
+    CalibrationConfig,
+    GuidewireConfig,
+    ModelConfig,
+    SegmentationConfig,
+    TrialConfigError,
+    describe_validation_error,
+)
+from lumenforce.analysis.pipeline import FrameAnalyzer
+from lumenforce.analysis.video import read_image_gray
+from lumenforce.core.calibration import Calibration
+from lumenforce.devices.protocols import Camera, DeviceStatus, ForceSensor, Robot
+from lumenforce.errors import LumenForceError
+from lumenforce.io.calibration_json import load_calibration
+from lumenforce.io.profile_csv import CsvFormatError, read_ei_profile_csv
+from lumenforce.service.auth import Role, Tokens
+from lumenforce.service.config import RigConfig, SafetyConfig
+from lumenforce.service.hub import Hub
+from lumenforce.service.jog import JogController
+from lumenforce.service.loop import LiveLoop
+from lumenforce.service.messages import hello_message
+from lumenforce.service.storage.db import open_database
+from lumenforce.service.storage.recorder import Recorder
+from lumenforce.service.storage.store import TrialInfo, TrialStore
+from lumenforce.service.twin import DigitalTwin
+
+READ_ONLY_SEGMENTATION_KEYS = ("roadmap",)
+
+
+class RuntimeStateError(LumenForceError, RuntimeError):
+    """An operation the service cannot do in its present state (not started, no frame)."""
+
+
+class RuntimeSetupError(LumenForceError):
+    """The rig cannot be brought up as configured (the message names the key)."""
+
+
+@dataclass(frozen=True)
+class AnalysisSettings:
+    """What the analyzer is built from; `*_source` say where each came from ("config",
+    "twin" or "api")."""
+
+    calibration: CalibrationConfig
+    base_px: tuple[float, float]
+    guidewire: GuidewireConfig
+    segmentation: SegmentationConfig
+    model: ModelConfig
+    roadmap: np.ndarray
+    calibration_source: str
+    guidewire_source: str
+    roadmap_source: str
+    roadmap_unix_s: float
+
+
+def calibration_from(config: CalibrationConfig) -> Calibration:
+    """The Calibration of a [calibration] section (scale, homography or file)."""
+    if config.mm_per_px is not None:
+        return Calibration.from_scale(float(config.mm_per_px))
+    if config.homography is not None:
+        return Calibration.from_homography(np.asarray(config.homography, dtype=float))
+    assert config.file is not None  # the section allows exactly one of the three
+    return load_calibration(config.file)
+
+
+def build_analyzer(settings: AnalysisSettings) -> FrameAnalyzer:
+    """A fresh FrameAnalyzer of these settings (raises for unusable ones)."""
+    material = settings.guidewire.case_fields()
+    if settings.model.elements is not None:
+        material["elements"] = settings.model.elements
+    return FrameAnalyzer(settings.roadmap, calibration_from(settings.calibration),
+                         np.asarray(settings.base_px, dtype=float), material,
+                         settings.segmentation.params(), settings.model.contact)
+
+
+def _factory(settings: AnalysisSettings, built: FrameAnalyzer) -> Callable[[], FrameAnalyzer]:
+    """analyzer_factory for the loop: the analyzer already built (to validate the settings)
+    first, fresh ones of the same settings when the loop asks again."""
+    pending = [built]
+
+    def make() -> FrameAnalyzer:
+        return pending.pop() if pending else build_analyzer(settings)
+    return make
+
+
+def _section_error(section: str, exc: ValidationError) -> TrialConfigError:
+    key, reason = describe_validation_error(exc)
+    return TrialConfigError(section, key, reason)
+
+
+class Runtime:
+    """Everything `lumenforce serve` runs, on one RigConfig (see the module docstring)."""
+
+    def __init__(self, config: RigConfig) -> None:
+        if not (config.camera.driver == config.robot.driver == config.ft_sensor.driver
+                == "simulated"):
+            raise RuntimeSetupError(
+                "camera.driver, robot.driver, ft_sensor.driver: only the digital twin "
+                f"('simulated') is available in this build, got camera={config.camera.driver!r}"
+                f", robot={config.robot.driver!r}, ft_sensor={config.ft_sensor.driver!r}")
+        self.config = config
+        self.data_dir = config.server.data_dir
+        self.tokens = Tokens.load(config.auth, self.data_dir)
+        self.max_upload_bytes = config.server.max_upload_bytes
+        self.hub = Hub()
+        self.interrupted: list[int] = []
+        self._lock = threading.RLock()
+        self._safety = config.safety
+        self._engine: Engine | None = None
+        self._store: TrialStore | None = None
+        self._recorder: Recorder | None = None
+        self._twin: DigitalTwin | None = None
+        self._jog: JogController | None = None
+        self._loop: LiveLoop | None = None
+        self._settings: AnalysisSettings | None = None
+
+    # -- life cycle -------------------------------------------------------------------------
+    def start(self) -> None:
+        """Open the database (migrated to head; interrupted trials marked), the devices, the
+        jog controller and the live loop."""
+        if self._engine is not None:
+            raise RuntimeStateError("the service is already started")
+        try:
+            self.data_dir.mkdir(parents=True, exist_ok=True)
+            self._engine = open_database(self.config.database_url())
+            self._store = TrialStore(self._engine)
+            self.interrupted = self._store.mark_interrupted()
+            self._recorder = Recorder(self._engine)
+            self._twin = DigitalTwin(self.config)
+            self._twin.start()
+            robot = self._twin.robot
+            self._jog = JogController(robot, robot.limits, self._safety.cf_limit_N,
+                                      self._safety.stop_on_limit)
+            self._settings = self._initial_settings()
+            analyzer = build_analyzer(self._settings)
+            self._loop = self._make_loop(analyzer)
+            self._loop.start()
+        except BaseException:
+            self.close()
+            raise
+
+    def _make_loop(self, analyzer: FrameAnalyzer) -> LiveLoop:
+        twin, jog, recorder = self.twin, self.jog, self.recorder
+        return LiveLoop(twin.camera, _factory(self.settings, analyzer), self.hub, recorder,
+                        twin.robot.telemetry, twin.ft_sensor, config=self.config,
+                        cf_limit_n=self._safety.cf_limit_N, on_cf=jog.on_cf,
+                        frame_unix_s=twin.camera.captured_unix_s,
+                        robot_flags=self._robot_flags, wall_mm=twin.wall_polylines_mm(),
+                        on_device_error=self._on_device_error)
+
+    def _on_device_error(self, device: str, message: str | None) -> None:
+        """A device failed (message) or recovered (None): a failure stops the robot."""
+        if message is not None and self._jog is not None:
+            self._jog.stop()
+
+    def close(self) -> None:
+        """Stop the loop, the robot (jog controller), the twin, then commit and close the
+        database; safe to call twice or after a failed start."""
+        loop, self._loop = self._loop, None
+        jog, self._jog = self._jog, None
+        twin, self._twin = self._twin, None
+        recorder, self._recorder = self._recorder, None
+        engine, self._engine = self._engine, None
+        self._store = None
+        for closer in (loop, jog, twin, recorder):
+            if closer is not None:
+                closer.close()
+        if engine is not None:
+            engine.dispose()
+
+    @staticmethod
+    def _require(value: Any) -> Any:
+        if value is None:
+            raise RuntimeStateError("the service is not started (or already closed)")
+        return value
+
+    @property
+    def store(self) -> TrialStore:
+        store: TrialStore = self._require(self._store)
+        return store
+
+    @property
+    def recorder(self) -> Recorder:
+        recorder: Recorder = self._require(self._recorder)
+        return recorder
+
+    @property
+    def jog(self) -> JogController:
+        jog: JogController = self._require(self._jog)
+        return jog
+
+    @property
+    def loop(self) -> LiveLoop:
+        loop: LiveLoop = self._require(self._loop)
+        return loop
+
+    @property
+    def twin(self) -> DigitalTwin:
+        twin: DigitalTwin = self._require(self._twin)
+        return twin
+
+    @property
+    def camera(self) -> Camera:
+        return self.twin.camera
+
+    @property
+    def robot(self) -> Robot:
+        return self.twin.robot
+
+    @property
+    def ft_sensor(self) -> ForceSensor:
+        return self.twin.ft_sensor
+
+    @property
+    def settings(self) -> AnalysisSettings:
+        settings: AnalysisSettings = self._require(self._settings)
+        return settings
+
+    # -- state for the API -------------------------------------------------------------------
+    def _robot_flags(self) -> dict[str, Any]:
+        state = self.jog.state()
+        return {"jog_active": state.jog_active, "estop": state.estop,
+                "insert_blocked": state.insert_blocked}
+
+    def robot_state(self) -> dict[str, Any]:
+        """Measured telemetry and the jog pad's flags (GET /api/robot)."""
+        telemetry = self.robot.telemetry()
+        jog = self.jog.state()
+        message = "; ".join(m for m in (jog.message, telemetry.message) if m)
+        return {"t_s": telemetry.t_s, "insertion_mm": telemetry.insertion_mm,
+                "rotation_deg": telemetry.rotation_deg,
+                "insertion_mm_s": telemetry.insertion_mm_s,
+                "rotation_deg_s": telemetry.rotation_deg_s, "state": telemetry.state,
+                "message": message, "jog_active": jog.jog_active, "estop": jog.estop,
+                "insert_blocked": jog.insert_blocked, "last_cf_N": jog.last_cf_N}
+
+    def health(self) -> dict[str, Any]:
+        """Devices, loop statistics, recorder backlog, clients, recording trial."""
+        statuses: list[DeviceStatus] = []
+        for device in (self.camera, self.robot, self.ft_sensor):
+            try:
+                statuses.append(device.status())
+            except LumenForceError as exc:
+                statuses.append(DeviceStatus(type(device).__name__, "real", False, str(exc)))
+        loop = self.loop.stats()
+        recorder = self.recorder.health()
+        alarms = self.loop.alarms()
+        ok = (all(s.ok for s in statuses) and bool(loop.get("running", True))
+              and bool(recorder.get("ok", True)) and not recorder.get("errors")
+              and not any(a["active"] and a["kind"] != "cf_limit" for a in alarms))
+        return {"status": "ok" if ok else "degraded",
+                "devices": [{"name": s.name, "kind": s.kind, "ok": s.ok, "message": s.message}
+                            for s in statuses],
+                "loop": loop, "recorder": recorder, "alarms": alarms,
+                "clients": self.hub.clients,
+                "recording_trial": self.loop.recording_trial_id,
+                "interrupted_at_start": self.interrupted}
+
+    def dashboard_url(self, role: Role = Role.operator) -> str:
+        """The dashboard's URL with the role's token (what `lumenforce serve` prints); a
+        wildcard bind address is shown as 127.0.0.1."""
+        host = self.config.server.host
+        host = "127.0.0.1" if host in ("", "0.0.0.0", "::") else host
+        host = f"[{host}]" if ":" in host else host
+        return f"http://{host}:{self.config.server.port}/?token={self.tokens.token(role)}"
+
+    def hello(self, role: str) -> dict[str, Any]:
+        """The first websocket message for a client of `role`."""
+        return hello_message(role, self.twin.wall_polylines_mm(), self._safety.cf_limit_N)
+
+    # -- trials ------------------------------------------------------------------------------
+    def start_trial(self, trial_id: int) -> TrialInfo:
+        """Start recording: the trial's state first (only one records), then the loop's rows
+        go to it and the wall CF map starts afresh."""
+        with self._lock:
+            info = self.store.start_trial(trial_id)
+            self.loop.start_recording(trial_id)
+            return info
+
+    def stop_trial(self, trial_id: int) -> TrialInfo:
+        """Stop recording: the loop stops sending rows, the recorder commits what it holds,
+        then the trial is marked stopped."""
+        with self._lock:
+            if self.loop.recording_trial_id == trial_id:
+                self.loop.stop_recording()
+                self.recorder.flush()
+            return self.store.stop_trial(trial_id)
+
+    # -- configuration -----------------------------------------------------------------------
+    def _initial_settings(self) -> AnalysisSettings:
+        cfg, twin = self.config, self.twin
+        defaults = twin.trial_config()
+        base = cfg.base.point_px if cfg.base else defaults.base.point_px
+        roadmap_path = cfg.segmentation.roadmap
+        if roadmap_path == "first_frame":
+            roadmap, roadmap_source = twin.roadmap(), "twin"
+        else:
+            roadmap, roadmap_source = read_image_gray(Path(roadmap_path), "roadmap"), \
+                str(roadmap_path)
+        return AnalysisSettings(
+            calibration=cfg.calibration or defaults.calibration,
+            base_px=(float(base[0]), float(base[1])),
+            guidewire=cfg.guidewire or defaults.guidewire,
+            segmentation=cfg.segmentation, model=cfg.model, roadmap=roadmap,
+            calibration_source="config" if cfg.calibration else "twin",
+            guidewire_source="config" if cfg.guidewire else "twin",
+            roadmap_source=roadmap_source, roadmap_unix_s=time.time())
+
+    def _apply(self, settings: AnalysisSettings) -> None:
+        """Build the analyzer of `settings` (raising for unusable ones) and hand it over."""
+        with self._lock:
+            analyzer = build_analyzer(settings)
+            self.loop.set_analyzer_factory(_factory(settings, analyzer))
+            self._settings = settings
+
+    def calibration_info(self) -> dict[str, Any]:
+        s = self.settings
+        cal = s.calibration
+        return {"kind": cal.kind, "mm_per_px": cal.mm_per_px, "homography": cal.homography,
+                "file": str(cal.file) if cal.file else None,
+                "mm_per_px_nominal": calibration_from(cal).mm_per_px_nominal,
+                "source": s.calibration_source}
+
+    def set_calibration(self, data: dict[str, Any]) -> None:
+        """A scale or homography calibration (422 for a bad one, e.g. a singular matrix)."""
+        try:
+            cal = CalibrationConfig.model_validate(data, context={"base_dir": self.data_dir})
+        except ValidationError as exc:
+            raise _section_error("calibration", exc) from None
+        self._apply(replace(self.settings, calibration=cal, calibration_source="api"))
+
+    def guidewire_info(self) -> dict[str, Any]:
+        s = self.settings
+        gw = s.guidewire
+        return {"profile": gw.csv_path.name if gw.csv_path else gw.profile,
+                "diameter_mm": gw.diameter_mm, "csv": gw.csv_path is not None,
+                "ei_profile": [list(map(float, r)) for r in gw.case_fields()["ei_profile"]],
+                "source": s.guidewire_source}
+
+    def _set_guidewire(self, profile: str, diameter_mm: float | None, source: str
+                       ) -> dict[str, Any]:
+        d = self.settings.guidewire.diameter_mm if diameter_mm is None else float(diameter_mm)
+        try:
+            gw = GuidewireConfig.model_validate({"profile": profile, "diameter_mm": d},
+                                                context={"base_dir": self.data_dir})
+        except ValidationError as exc:
+            raise _section_error("guidewire", exc) from None
+        self._apply(replace(self.settings, guidewire=gw, guidewire_source=source))
+        return self.guidewire_info()
+
+    def set_builtin_guidewire(self, profile: str, diameter_mm: float | None) -> dict[str, Any]:
+        """A built-in profile by name (PROFILES/ALIASES)."""
+        return self._set_guidewire(profile, diameter_mm, "api")
+
+    def set_guidewire_csv(self, data: bytes, diameter_mm: float | None,
+                          name: str | None = None) -> dict[str, Any]:
+        """An uploaded EI profile CSV: checked by the io.profile_csv reader (CsvFormatError
+        naming the line and column), kept in data_dir/guidewires/, then used."""
+        folder = self.data_dir / "guidewires"
+        folder.mkdir(parents=True, exist_ok=True)
+        stem = re.sub(r"[^A-Za-z0-9_.-]+", "-", name or "uploaded").strip("-.") or "uploaded"
+        stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%S%fZ")
+        path = folder / f"{stem.removesuffix('.csv')}-{stamp}.csv"
+        tmp = path.with_suffix(".upload")
+        tmp.write_bytes(data)
+        try:
+            read_ei_profile_csv(tmp)
+        except CsvFormatError as exc:
+            tmp.unlink(missing_ok=True)
+            raise CsvFormatError("EI CSV upload", exc.line, exc.column, exc.reason) from None
+        tmp.replace(path)
+        try:
+            return self._set_guidewire(str(path), diameter_mm, "api")
+        except BaseException:
+            path.unlink(missing_ok=True)
+            raise
+
+    def segmentation_info(self) -> dict[str, Any]:
+        return self.settings.segmentation.model_dump(mode="json")
+
+    def set_segmentation(self, changes: dict[str, Any]) -> dict[str, Any]:
+        """Replace the given [segmentation] keys (unknown or read-only keys: 422)."""
+        known = set(SegmentationConfig.model_fields) - set(READ_ONLY_SEGMENTATION_KEYS)
+        for key in changes:
+            if key in READ_ONLY_SEGMENTATION_KEYS:
+                raise TrialConfigError("segmentation", key, "cannot be set here: POST "
+                                       "/api/config/roadmap recaptures the roadmap")
+            if key not in known:
+                raise TrialConfigError("segmentation", key,
+                                       f"unknown key; known: {', '.join(sorted(known))}")
+        current = self.settings.segmentation
+        merged = {**current.model_dump(), **changes}
+        try:
+            seg = SegmentationConfig.model_validate(merged, context={"base_dir": self.data_dir})
+        except ValidationError as exc:
+            raise _section_error("segmentation", exc) from None
+        self._apply(replace(self.settings, segmentation=seg))
+        return self.segmentation_info()
+
+    def recapture_roadmap(self) -> dict[str, Any]:
+        """A new roadmap from the camera: the twin's empty vessel (see twin.roadmap)."""
+        roadmap = self.twin.roadmap()
+        settings = replace(self.settings, roadmap=roadmap, roadmap_source="twin",
+                           roadmap_unix_s=time.time())
+        with self._lock:
+            analyzer = build_analyzer(settings)
+            self.loop.set_analyzer_factory(_factory(settings, analyzer))
+            self._settings = settings
+        return {"width_px": int(roadmap.shape[1]), "height_px": int(roadmap.shape[0]),
+                "captured_unix_s": settings.roadmap_unix_s,
+                "wire_px": int(np.count_nonzero(analyzer.roadmap_wire)),
+                "source": settings.roadmap_source}
+
+    def safety_info(self) -> dict[str, Any]:
+        return {"cf_limit_N": self._safety.cf_limit_N,
+                "stop_on_limit": self._safety.stop_on_limit}
+
+    def set_safety(self, cf_limit_n: float, stop_on_limit: bool) -> None:
+        """Change the CF limit (N) for the alarm and the insertion restraint at once."""
+        if not (math.isfinite(cf_limit_n) and cf_limit_n > 0):
+            raise TrialConfigError("safety", "cf_limit_N", f"must be > 0, got {cf_limit_n}")
+        with self._lock:
+            self._safety = SafetyConfig(cf_limit_N=cf_limit_n, stop_on_limit=stop_on_limit)
+            self.jog.set_safety(cf_limit_n, stop_on_limit)
+            self.loop.set_cf_limit(cf_limit_n)

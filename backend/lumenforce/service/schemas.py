@@ -1,0 +1,230 @@
+"""Request and response models of the REST API (pydantic; separate from the ORM models).
+
+Requests forbid unknown keys and NaN/inf so a typo or a bad number is a 422 naming the field.
+Units are in the names: mm, deg, s, N, MPa.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+Target = Literal["RCCA", "RSA", "LCCA", "LSA", "other"]
+
+
+class _Request(BaseModel):
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+
+
+class _Response(BaseModel):
+    model_config = ConfigDict(extra="allow")
+
+
+class Problem(BaseModel):
+    """Every error response: `detail` names the problem."""
+
+    detail: str
+
+
+# -- trials -------------------------------------------------------------------------------------
+
+class TrialCreate(_Request):
+    """A new trial: the target artery, the guidewire used, who operates, free notes."""
+
+    target: Target
+    guidewire: str = Field(min_length=1, max_length=200)
+    operator: str = Field(min_length=1, max_length=200)
+    notes: str = Field(default="", max_length=10_000)
+
+
+class TrialPublic(BaseModel):
+    """A trial as stored; times ISO-8601 UTC or null; frames recorded so far."""
+
+    id: int
+    target: str
+    guidewire: str
+    operator: str
+    notes: str
+    status: Literal["created", "recording", "stopped", "interrupted"]
+    created_at: str
+    started_at: str | None
+    stopped_at: str | None
+    frames: int
+
+
+class TrialSummary(_Response):
+    """The paper's Table I and II metrics of one trial (null where no frame gives a value):
+    contact force (max, mean, force-time integral), F/T resultant (max, mean, integral), wire
+    length and deflection, shape error, and the estimate-vs-sensor consistency (mean and max
+    of |estimated contact-force sum on the phantom - measured F/T resultant|, N)."""
+
+    trial_id: int
+    target: str
+    status: str
+    frames: int | None = None
+    duration_s: float | None = None
+    max_cf_N: float | None = None
+    mean_cf_N: float | None = None
+    cf_time_integral_Ns: float | None = None
+    resultant_max_N: float | None = None
+    resultant_mean_N: float | None = None
+    resultant_integral_Ns: float | None = None
+    max_length_mm: float | None = None
+    mean_length_mm: float | None = None
+    mean_deflection_mm: float | None = None
+    shape_rmse_mm: float | None = None
+    shape_maxe_mm: float | None = None
+    consistency_mean_N: float | None = None
+    consistency_max_N: float | None = None
+
+
+class MetricStats(BaseModel):
+    """One metric across trials: n (trials with a value), mean and sample STD (null: n < 2)."""
+
+    n: int
+    mean: float | None
+    std: float | None
+
+
+class TargetReport(_Response):
+    """Table I across the stopped or interrupted trials of one target artery."""
+
+    target: str
+    n_trials: int
+    trial_ids: list[int]
+    metrics: dict[str, MetricStats]
+
+
+# -- robot --------------------------------------------------------------------------------------
+
+class JogRequest(_Request):
+    """Jog velocities: insertion (mm/s, + advances the wire) and rotation (deg/s). A jog lapses
+    300 ms after the last one unless renewed (deadman)."""
+
+    insertion_mm_s: float
+    rotation_deg_s: float = 0.0
+
+
+class RobotPublic(BaseModel):
+    """Measured robot state (positions mm/deg, velocities mm/s, deg/s) and the jog pad's."""
+
+    t_s: float
+    insertion_mm: float
+    rotation_deg: float
+    insertion_mm_s: float
+    rotation_deg_s: float
+    state: str
+    message: str
+    jog_active: bool
+    estop: bool
+    insert_blocked: bool
+    last_cf_N: float | None
+
+
+class JogResult(RobotPublic):
+    """After a jog: the velocities the robot accepted and why they differ (null: unchanged)."""
+
+    accepted_insertion_mm_s: float
+    accepted_rotation_deg_s: float
+    reason: str | None
+    deadman_s: float
+
+
+# -- configuration ------------------------------------------------------------------------------
+
+class CalibrationIn(_Request):
+    """Pixel -> mm calibration: exactly one of a scale (mm/px) and a 3x3 homography."""
+
+    mm_per_px: float | None = Field(default=None, gt=0)
+    homography: list[list[float]] | None = Field(default=None, min_length=3, max_length=3)
+
+    @model_validator(mode="after")
+    def _one(self) -> CalibrationIn:
+        given = [k for k in ("mm_per_px", "homography") if getattr(self, k) is not None]
+        if len(given) != 1:
+            raise ValueError("give exactly one of mm_per_px and homography")
+        if self.homography is not None and any(len(r) != 3 for r in self.homography):
+            raise ValueError("homography must be 3x3")
+        return self
+
+
+class CalibrationPublic(BaseModel):
+    """The calibration in use: its kind, scale or matrix, the nominal mm/px, and its source
+    ("config", "twin" or "api")."""
+
+    kind: Literal["scale", "homography", "file"]
+    mm_per_px: float | None
+    homography: list[list[float]] | None
+    file: str | None
+    mm_per_px_nominal: float
+    source: str
+
+
+class GuidewireProfileIn(_Request):
+    """Choose a built-in guidewire profile (an EI CSV is uploaded as text/csv instead)."""
+
+    profile: str = Field(min_length=1, max_length=200)
+    diameter_mm: float | None = Field(default=None, gt=0, le=5)
+
+
+class GuidewirePublic(BaseModel):
+    """The guidewire profile in use: its name or uploaded file, diameter (mm), and the EI
+    table [[distance_from_tip_mm, EI_Nmm2], ...]."""
+
+    profile: str
+    diameter_mm: float
+    csv: bool
+    ei_profile: list[list[float]]
+    source: str
+
+
+class SegmentationPublic(_Response):
+    """The segmentation settings in use (the keys of TRIAL.toml [segmentation])."""
+
+
+class RoadmapPublic(BaseModel):
+    """A recaptured roadmap: its size (px), when (unix s), and wire pixels seen in it (a wire
+    in the roadmap hides the walls it lies on)."""
+
+    width_px: int
+    height_px: int
+    captured_unix_s: float
+    wire_px: int
+    source: str
+
+
+class SafetyIn(_Request):
+    """The CF limit (N) and whether exceeding it stops insertion."""
+
+    cf_limit_N: float = Field(gt=0, le=100)
+    stop_on_limit: bool
+
+
+class SafetyPublic(BaseModel):
+    cf_limit_N: float
+    stop_on_limit: bool
+
+
+# -- health -------------------------------------------------------------------------------------
+
+class DevicePublic(BaseModel):
+    name: str
+    kind: str
+    ok: bool
+    message: str
+
+
+class HealthPublic(_Response):
+    """Overall status ("ok" when every device, the loop and the recorder are fine and no
+    device alarm is active, else "degraded"), per-device status (a simulated device says
+    so), loop rate and latency, the recorder's backlog, every alarm's state, connected
+    websocket clients and the recording trial."""
+
+    status: Literal["ok", "degraded"]
+    devices: list[DevicePublic]
+    loop: dict[str, Any]
+    recorder: dict[str, Any]
+    alarms: list[dict[str, Any]]
+    clients: int
+    recording_trial: int | None

@@ -1,0 +1,119 @@
+"""A trial recorded through the API on the twin: create, start, jog, stop; the summary and
+the per-target report agree with numbers computed here from the downloaded CSVs."""
+
+import csv
+import io
+import math
+import time
+
+import pytest
+
+from lumenforce.analysis.outputs import CONTACT_COLUMNS, FRAME_COLUMNS
+from lumenforce.analysis.telemetry import ROBOT_COLUMNS
+from lumenforce.service.auth import Role
+from lumenforce.sim.trial import RESULTANT_COLUMNS
+
+OP, RES = Role.operator, Role.researcher
+
+
+def _table(service, trial_id, name):
+    response = service.client.get(f"/api/trials/{trial_id}/{name}.csv",
+                                  headers=service.auth(RES))
+    assert response.status_code == 200, response.text
+    assert response.headers["content-type"].startswith("text/csv")
+    assert f"trial-{trial_id}-{name}.csv" in response.headers["content-disposition"]
+    rows = list(csv.reader(io.StringIO(response.text)))
+    return rows[0], rows[1:]
+
+
+def _floats(header, rows, column):
+    i = header.index(column)
+    return [float(r[i]) for r in rows if r[i] not in ("", "nan")]
+
+
+@pytest.fixture(scope="module")
+def recorded(service):
+    client, h = service.client, service.auth(OP)
+    created = client.post("/api/trials", json={"target": "RCCA", "guidewire": "stiff-035",
+                                               "operator": "A. Lab", "notes": "api test"},
+                          headers=h)
+    assert created.status_code == 201, created.text
+    trial = created.json()
+    assert trial["status"] == "created" and trial["frames"] == 0
+    started = client.post(f"/api/trials/{trial['id']}/start", headers=h).json()
+    assert started["status"] == "recording" and started["started_at"]
+    assert client.get("/api/health", headers=h).json()["recording_trial"] == trial["id"]
+    t_end = time.monotonic() + 2.0
+    while time.monotonic() < t_end:
+        client.post("/api/robot/jog", json={"insertion_mm_s": 10.0}, headers=h)
+        time.sleep(0.1)
+    stopped = client.post(f"/api/trials/{trial['id']}/stop", headers=h).json()
+    assert stopped["status"] == "stopped"
+    client.post("/api/robot/stop", headers=h)
+    return stopped
+
+
+def test_trial_listing(service, recorded):
+    listed = service.client.get("/api/trials", headers=service.auth(Role.viewer)).json()
+    assert recorded["id"] in [t["id"] for t in listed]
+    one = service.client.get(f"/api/trials/{recorded['id']}",
+                             headers=service.auth(Role.viewer)).json()
+    assert one == recorded
+    assert one["frames"] > 0 and one["notes"] == "api test" and one["target"] == "RCCA"
+
+
+def test_csv_columns_and_rows(service, recorded):
+    trial_id = recorded["id"]
+    header, frames = _table(service, trial_id, "frames")
+    assert tuple(header[: len(FRAME_COLUMNS)]) == FRAME_COLUMNS
+    assert len(frames) == recorded["frames"] > 0
+    # the camera runs at 15 FPS for ~2 s of recording: frames are neither lost nor invented
+    assert 10 <= len(frames) <= 40
+    header_c, _ = _table(service, trial_id, "contacts")
+    assert tuple(header_c) == CONTACT_COLUMNS
+    header_r, resultant = _table(service, trial_id, "resultant")
+    assert tuple(header_r) == RESULTANT_COLUMNS
+    assert 60 <= len(resultant) <= 200  # F/T at 60 Hz for ~2 s, every sample recorded
+    header_b, robot = _table(service, trial_id, "robot")
+    assert tuple(header_b[: len(ROBOT_COLUMNS)]) == ROBOT_COLUMNS
+    insertion = _floats(header_b, robot, "insertion_mm")
+    assert len(insertion) > 10 and insertion[-1] > insertion[0] + 5.0  # it was jogged in
+
+
+def test_summary_matches_the_csvs(service, recorded):
+    trial_id = recorded["id"]
+    summary = service.client.get(f"/api/trials/{trial_id}/summary",
+                                 headers=service.auth(Role.viewer)).json()
+    assert summary["trial_id"] == trial_id and summary["frames"] == recorded["frames"]
+    header, frames = _table(service, trial_id, "frames")
+    cf = _floats(header, frames, "max_f_N")
+    if cf:
+        assert summary["max_cf_N"] == pytest.approx(max(cf), rel=1e-6, abs=1e-9)
+    header_r, resultant = _table(service, trial_id, "resultant")
+    mags = [math.sqrt(float(r[1]) ** 2 + float(r[2]) ** 2 + float(r[3]) ** 2)
+            for r in resultant]
+    assert summary["resultant_max_N"] == pytest.approx(max(mags), rel=1e-6, abs=1e-9)
+    lengths = _floats(header, frames, "length_mm")
+    if lengths:
+        assert summary["max_length_mm"] == pytest.approx(max(lengths), rel=1e-6)
+
+
+def test_report_by_target(service, recorded):
+    rows = service.client.get("/api/reports/by-target", headers=service.auth(RES)).json()
+    rcca = next(r for r in rows if r["target"] == "RCCA")
+    assert recorded["id"] in rcca["trial_ids"] and rcca["n_trials"] == len(rcca["trial_ids"])
+    summary = service.client.get(f"/api/trials/{recorded['id']}/summary",
+                                 headers=service.auth(RES)).json()
+    if rcca["n_trials"] == 1:
+        stats = rcca["metrics"]["resultant_max_N"]
+        assert stats["n"] == 1 and stats["std"] is None
+        assert stats["mean"] == pytest.approx(summary["resultant_max_N"])
+
+
+def test_delete_removes_the_trial_and_its_data(service, recorded):
+    client, h = service.client, service.auth(OP)
+    other = client.post("/api/trials", json={"target": "other", "guidewire": "g",
+                                             "operator": "o"}, headers=h).json()
+    assert client.delete(f"/api/trials/{other['id']}", headers=h).status_code == 204
+    assert client.get(f"/api/trials/{other['id']}/frames.csv",
+                      headers=service.auth(RES)).status_code == 404
