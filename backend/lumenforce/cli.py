@@ -278,6 +278,23 @@ def bench_segment(
     run_segment_bench(repeats=repeats, echo=typer.echo)
 
 
+@bench_app.command("service")
+def bench_service(
+    seconds: Annotated[float, typer.Option(help="Length of each measured window (s).")] = 10.0,
+    clients: Annotated[int, typer.Option(help="Websocket clients connected.")] = 20,
+    repeats: Annotated[int, typer.Option(help="Measured windows (medians reported).")] = 3,
+    url: Annotated[str | None, typer.Option(help="ws://.../ws/live?token=... of a running "
+                                            "service (default: an in-process twin).")] = None,
+) -> None:
+    """Frame-to-websocket latency (p50, p99) with N clients on the twin at 30 FPS, 1080p,
+    and whether the loop holds the camera rate."""
+    from .bench.service import run_service_bench
+
+    if seconds <= 0 or clients < 1 or repeats < 1:
+        raise UsageFailure("--seconds, --clients and --repeats must be positive")
+    run_service_bench(typer.echo, seconds=seconds, clients=clients, url=url, repeats=repeats)
+
+
 @bench_app.command("sim")
 def bench_sim(
     repeats: Annotated[int, typer.Option(help="Steps timed (median reported).")] = 30,
