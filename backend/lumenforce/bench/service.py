@@ -204,18 +204,22 @@ def _p(values: list[float], q: float) -> float:
 def run_service_bench(echo: Callable[[str], None] = print, seconds: float = 10.0,
                       clients: int = 20, url: str | None = None, *, repeats: int = 3,
                       warmup_s: float = 3.0, insertion_mm_s: float = 10.0,
-                      rotation_deg_s: float = 30.0) -> dict[str, Any]:
+                      rotation_deg_s: float = 30.0,
+                      switch_interval_s: float | None = GIL_SWITCH_S) -> dict[str, Any]:
     """Run the benchmark; returns medians over `repeats` windows of latency p50/p99 (ms),
-    loop and camera rates (frames/s), dropped frames and whether the targets are met."""
+    loop and camera rates (frames/s), dropped frames and whether the targets are met.
+    switch_interval_s: sys.setswitchinterval for the in-process service while it runs (None:
+    the interpreter's, 5 ms by default)."""
     if repeats < 1 or seconds <= 0 or clients < 1:
         raise ValueError(f"repeats, seconds and clients must be positive, got {repeats}, "
                          f"{seconds}, {clients}")
     stack: list[Callable[[], None]] = []
-    # the twin, the loop and the server share one interpreter: a short GIL switch interval
-    # lets the frame worker in sooner, and single-threaded OpenCV stops it oversubscribing
-    # the cores (both measured to lower the p99)
+    # the loop and the server share one interpreter (the twin's physics and rendering run in
+    # its worker process): a short GIL switch interval lets the frame worker in sooner, and
+    # single-threaded OpenCV stops the analysis oversubscribing the 2 cores
     interval, cv_threads = sys.getswitchinterval(), cv2.getNumThreads()
-    sys.setswitchinterval(GIL_SWITCH_S)
+    if switch_interval_s is not None:
+        sys.setswitchinterval(switch_interval_s)
     cv2.setNumThreads(1)
 
     def restore() -> None:
@@ -291,7 +295,8 @@ def run_service_bench(echo: Callable[[str], None] = print, seconds: float = 10.0
     result: dict[str, Any] = {key: statistics.median(w[key] for w in windows)
                               for key in windows[0]}
     result.update({"clients": clients, "camera_fps": camera_fps, "seconds": seconds,
-                   "repeats": repeats, "url": url})
+                   "repeats": repeats, "url": url, "switch_interval_s": sys.getswitchinterval()
+                   if switch_interval_s is None else switch_interval_s})
     result["meets_targets"] = bool(
         result["p50_ms"] <= P50_TARGET_MS and result["p99_ms"] <= P99_TARGET_MS
         and camera_fps is not None and result["loop_fps"] >= 0.95 * float(camera_fps))

@@ -7,6 +7,17 @@ of <= 0.5 mm per frame, so the frame cadence holds; the simulator catches up on 
 frames) and renders the frame that became due (off the consumer's thread, like a camera's
 readout).
 
+The simulator and the renderer (~15 ms of GIL-holding Python/numpy a 1080p frame) run in a
+spawned worker process (`twin_worker.worker_main`), so the service's interpreter only keeps the
+books: per frame the twin thread sends the target pose and receives the wire polyline, the
+resultant and the simulator's pose; the frame itself is rendered into one of two
+shared-memory buffers (the one the camera is not handing out) and copied once when
+camera.grab() takes it. A worker that dies or stops answering is reported (status, the robot
+emergency-stopped with the reason, camera.grab() raising DeviceError) and restarted at the last
+pose, at most MAX_RESTARTS times a minute; then the twin fails clearly. The worker is a daemon,
+ends when its pipe closes or its parent is gone, and close() joins it and unlinks the shared
+memory. `in_process=True` runs the same engine in the twin thread (quick unit tests).
+
 A SimulationError (a dead end, no equilibrium) never reaches the thread's caller: the robot is
 stopped at once (as a servo stalls against the blocked wire), the motion in the failing
 direction is refused (like a travel limit) and the message shows in the robot's telemetry and
@@ -17,9 +28,14 @@ one. `.robot`, `.camera` and `.ft_sensor` implement the device Protocols and are
 from __future__ import annotations
 
 import math
+import multiprocessing
+import os
+import secrets
 import threading
 import time
-from dataclasses import dataclass
+from collections import deque
+from dataclasses import dataclass, replace
+from multiprocessing.shared_memory import SharedMemory
 from typing import Any
 
 import numpy as np
@@ -30,8 +46,9 @@ from ..analysis.config import (
     GuidewireConfig,
     TrialConfig,
 )
-from ..core.profiles import get_profile
 from ..devices.protocols import (
+    DeviceError,
+    DeviceStateError,
     DeviceStatus,
     Frame,
     FTSample,
@@ -43,18 +60,30 @@ from ..devices.protocols import (
 from ..devices.sim_camera import SimulatedCamera
 from ..devices.sim_ft import SimulatedForceSensor
 from ..devices.sim_robot import SimulatedRobot
-from ..sim.camera_view import PhantomCamera
-from ..sim.navigation import GuidewireSimulator, NavigationSettings, SimulationError, WireState
 from ..sim.phantom import wall_polylines_mm
 from ..sim.phantom_library import get_phantom
-from ..sim.trial import BASE_OFFSET_MM
 from .config import RigConfig
+from .twin_worker import (
+    SimulatorFactory,
+    StepReply,
+    TwinEngine,
+    frame_size_px,
+    slot_views,
+    worker_main,
+)
 
-MAX_SUBSTEPS_PER_TICK = 4  # simulator steps (<= 0.5 mm each) per tick; the rest next tick
-PHANTOM_FRAME_MM = (216.0, 384.0)  # (height, width) of the library phantoms' frame
 ROTATION_RETRY_DEG = 2.0  # turning this far from a blocked pose lets the blocked push retry
 UNBLOCK_MM = 0.25  # moving the wire this far from a blocked pose clears the block
-_SUBSTEP_DEG = 10.0
+FRAME_SLOTS = 2  # shared-memory frame buffers: the one handed out + the one being drawn
+SHM_PREFIX = "lumenforce_twin_"  # /dev/shm/<prefix><pid>_<hex>
+START_TIMEOUT_S = 60.0  # spawn + imports + walking the wire to its pose
+REPLY_TIMEOUT_S = 5.0  # a frame's step + render takes ~15-30 ms
+MAX_RESTARTS = 3  # worker restarts allowed within RESTART_WINDOW_S
+RESTART_WINDOW_S = 60.0
+
+
+class TwinWorkerError(DeviceError):
+    """The twin's worker process could not start, died or stopped answering."""
 
 
 @dataclass(frozen=True)
@@ -158,6 +187,9 @@ class TwinForceSensor:
             self._sensor.tare()
 
     def status(self) -> DeviceStatus:
+        down = self._twin.down_message()
+        if down is not None:
+            return DeviceStatus(self.name, "simulated", False, down)
         with self._twin._ft_lock:
             return self._sensor.status()
 
@@ -185,7 +217,10 @@ class TwinCamera:
         return self._camera.dropped_frames
 
     def grab(self) -> Frame | None:
+        """The newest frame (a copy), or None; raises TwinWorkerError while the twin's worker
+        is down or failed."""
         with self._twin._frame_ready:
+            self._twin.raise_if_down()
             frame = self._camera.grab()
             if frame is not None:
                 self._twin._camera_grabbed = frame.index + 1
@@ -202,51 +237,207 @@ class TwinCamera:
         return self._twin._available_unix.get(frame.index, self._twin.unix_time(frame.t_s))
 
     def status(self) -> DeviceStatus:
+        down = self._twin.down_message()
+        if down is not None:
+            return DeviceStatus(self.name, "simulated", False, down)
         with self._twin._frame_ready:
             return self._camera.status()
+
+
+class _LocalLink:
+    """The engine in the twin's own thread (in_process=True: quick tests, no worker)."""
+
+    pid: int | None = None
+    shm_name: str | None = None
+
+    def __init__(self, config: RigConfig, insertion_mm: float, rotation_deg: float,
+                 sim_factory: SimulatorFactory | None, strict: bool) -> None:
+        self.engine = TwinEngine(config, insertion_mm, rotation_deg, sim_factory, strict=strict)
+        self.frames = [np.zeros(frame_size_px(config), np.uint8) for _ in range(FRAME_SLOTS)]
+        self.initial = self.engine.reply(render_s=self.engine.render(self.frames[0]))
+        self.base_px = self.engine.base_px()
+        self._lock = threading.Lock()
+
+    @property
+    def alive(self) -> bool:
+        return bool(self.frames)
+
+    def step(self, insertion_mm: float, rotation_deg: float, slot: int) -> StepReply:
+        with self._lock:
+            reply = self.engine.advance(insertion_mm, rotation_deg)
+            return replace(reply, render_s=self.engine.render(self.frames[slot]))
+
+    def roadmap(self) -> np.ndarray:
+        with self._lock:
+            return self.engine.roadmap()
+
+    def close(self) -> None:
+        self.frames = []
+
+
+class _ProcessLink:
+    """The engine in a spawned daemon worker: a pipe for requests and replies, FRAME_SLOTS
+    frame buffers in one shared-memory block (unlinked by close())."""
+
+    def __init__(self, config: RigConfig, insertion_mm: float, rotation_deg: float,
+                 sim_factory: SimulatorFactory | None, strict: bool) -> None:
+        size = frame_size_px(config)
+        self._shm: SharedMemory | None = SharedMemory(
+            create=True, size=FRAME_SLOTS * size[0] * size[1],
+            name=f"{SHM_PREFIX}{os.getpid()}_{secrets.token_hex(4)}")
+        self.shm_name = self._shm.name
+        self.frames: list[np.ndarray] = []
+        self._lock = threading.Lock()
+        self._closed = False
+        ctx = multiprocessing.get_context("spawn")  # never fork: the service has threads
+        self._conn, child = ctx.Pipe()
+        self._process = ctx.Process(
+            target=worker_main, name="lumenforce-twin-worker", daemon=True,
+            args=(child, config, float(insertion_mm), float(rotation_deg), self.shm_name,
+                  FRAME_SLOTS, sim_factory, os.getpid(), strict))
+        self._started = False
+        try:
+            self._process.start()
+            self._started = True
+            child.close()
+            answer = self._recv(START_TIMEOUT_S, "start-up")
+            if answer[0] != "ready":
+                raise TwinWorkerError(f"the digital twin worker could not start: {answer[1]}")
+            self.initial: StepReply = answer[1]
+            self.base_px: tuple[float, float] = answer[2]
+            self.frames = slot_views(self._shm, size, FRAME_SLOTS)
+        except BaseException:
+            child.close()
+            self.close()
+            raise
+        self.pid = self._process.pid
+
+    @property
+    def alive(self) -> bool:
+        return not self._closed and self._process.is_alive()
+
+    def _death(self, what: str) -> str:
+        self._process.join(0.5)
+        code = self._process.exitcode
+        how = ("still running" if code is None else
+               f"killed by signal {-code}" if code < 0 else f"exit code {code}")
+        return (f"the digital twin worker (pid {self._process.pid}) died during the {what} "
+                f"({how})")
+
+    def _recv(self, timeout_s: float, what: str) -> tuple[Any, ...]:
+        deadline = time.monotonic() + timeout_s
+        while True:
+            try:
+                if self._conn.poll(max(0.0, min(0.05, deadline - time.monotonic()))):
+                    answer: tuple[Any, ...] = self._conn.recv()
+                    return answer
+            except (EOFError, OSError) as exc:
+                raise TwinWorkerError(self._death(what)) from exc
+            if not self._process.is_alive():
+                raise TwinWorkerError(self._death(what))
+            if time.monotonic() > deadline:
+                raise TwinWorkerError(f"the digital twin worker (pid {self._process.pid}) did "
+                                      f"not answer the {what} within {timeout_s:g} s")
+
+    def _request(self, message: tuple[Any, ...], what: str) -> tuple[Any, ...]:
+        with self._lock:
+            if self._closed:
+                raise TwinWorkerError(f"the digital twin worker is closed (the {what})")
+            try:
+                self._conn.send(message)
+            except OSError as exc:
+                raise TwinWorkerError(self._death(what)) from exc
+            answer = self._recv(REPLY_TIMEOUT_S, what)
+        if answer[0] == "fail":  # a bug in one request, the worker goes on
+            raise RuntimeError(f"the digital twin worker failed the {what}: {answer[1]}")
+        return answer
+
+    def step(self, insertion_mm: float, rotation_deg: float, slot: int) -> StepReply:
+        reply: StepReply = self._request(("step", insertion_mm, rotation_deg, slot),
+                                         "frame step")[1]
+        return reply
+
+    def roadmap(self) -> np.ndarray:
+        image: np.ndarray = self._request(("roadmap",), "roadmap")[1]
+        return image
+
+    def close(self, timeout_s: float = 2.0) -> None:
+        """Ask the worker to end, join it (terminate/kill if it does not), unlink the memory."""
+        with self._lock:
+            if self._closed:
+                return
+            self._closed = True
+            if self._started:
+                try:
+                    if self._process.is_alive():
+                        self._conn.send(("close",))
+                except OSError:
+                    pass
+                self._process.join(timeout_s)
+                for end in (self._process.terminate, self._process.kill):
+                    if self._process.is_alive():
+                        end()
+                        self._process.join(1.0)
+            self._conn.close()
+            self.frames = []
+            shm, self._shm = self._shm, None
+            if shm is not None:
+                try:
+                    shm.close()
+                except BufferError:  # a frame view still referenced: unmapped when freed
+                    pass
+                try:
+                    shm.unlink()
+                except FileNotFoundError:
+                    pass
+
+
+_Link = _LocalLink | _ProcessLink
 
 
 class DigitalTwin:
     """The simulated rig of a RigConfig: phantom, wire, robot, camera and F/T sensor on the
     wall clock. insertion_mm: start with that much wire already inserted (the simulator walks
-    there in the constructor, ~12 ms per mm). `start()` runs the thread, `close()` stops it."""
+    there while the twin is built, ~12 ms per mm). The simulator and renderer run in a worker
+    process started here (in_process=True: in the twin thread); sim_factory builds the
+    simulator (tests). `start()` runs the thread, `close()` stops it and the worker."""
 
-    def __init__(self, config: RigConfig, *, insertion_mm: float = 0.0) -> None:
+    def __init__(self, config: RigConfig, *, insertion_mm: float = 0.0,
+                 in_process: bool = False, sim_factory: SimulatorFactory | None = None) -> None:
         sim_cfg = config.simulation
         self.config = config
+        self.in_process = bool(in_process)
+        self._sim_factory = sim_factory
         self.phantom = get_phantom(sim_cfg.phantom)
-        self.material = get_profile(sim_cfg.profile).case_fields()
-        self.sim = GuidewireSimulator(self.phantom, self.material,
-                                      NavigationSettings(mu=sim_cfg.mu))
         self.mm_per_px = float(sim_cfg.mm_per_px)
-        size = (config.camera.height or round(PHANTOM_FRAME_MM[0] / self.mm_per_px),
-                config.camera.width or round(PHANTOM_FRAME_MM[1] / self.mm_per_px))
-        self.view = PhantomCamera(self.phantom, self.mm_per_px, size_px=size)
-        self._rng = np.random.default_rng(sim_cfg.seed)
-        self._roadmap_rng = np.random.default_rng(sim_cfg.seed + 1)
-        access = np.asarray(self.phantom.access_point_mm, float)
-        direction = np.asarray(self.phantom.access_direction, float)
-        self.base_mm = access + BASE_OFFSET_MM * direction
-        edge_mm = 2.0 * (size[0] + size[1]) * self.mm_per_px  # the sheath to the image edge
-        self._proximal = access[None, :] - direction[None, :] * np.linspace(edge_mm, 0, 50)[:, None]
+        size = frame_size_px(config)
         rob = config.robot
         limits = RobotLimits(max_insertion_mm_s=rob.max_insertion_mm_s,
                              max_rotation_deg_s=rob.max_rotation_deg_s,
                              insertion_max_mm=rob.insertion_max_mm)
-        if insertion_mm > 0:
-            self.sim.step(float(insertion_mm), 0.0)
-        self._lock = threading.RLock()  # robot + simulator state + block
+        self._lock = threading.RLock()  # robot + block
         self._ft_lock = threading.Lock()
-        self._frame_ready = threading.Condition(threading.Lock())  # camera bookkeeping
-        self._render_lock = threading.Lock()  # PhantomCamera's buffers
+        self._frame_ready = threading.Condition(threading.Lock())  # camera bookkeeping + link
+        self._link_lock = threading.Lock()  # opening, replacing and closing the worker
         self._block: Block | None = None
-        self._wire_mm = self._wire_polyline(self.sim.state)
+        self._down: str | None = None  # the worker is being restarted: why
+        self._failed: str | None = None  # the worker failed for good: why
+        self._failures: deque[float] = deque()
+        self.worker_failures = 0
+        self.worker_restarts = 0
+        self.step_seconds = 0.0  # the last frame's simulator steps (in the worker)
+        self.render_seconds = 0.0  # the last frame's rendering (in the worker)
+        self.round_trip_seconds = 0.0  # the last frame's request to reply, in this thread
+        self._wire_mm = np.zeros((0, 2))
         self._resultant = np.zeros(6)
-        self._rendered: tuple[float, np.ndarray] | None = None
+        self._pose = (0.0, 0.0)  # the simulator's (insertion_mm, rotation_deg)
+        self._link: _Link | None = self._open_link(float(insertion_mm), 0.0, strict=True)
+        self._base_px = self._link.base_px
+        self._latest_slot = 0  # the frame buffer camera.grab() hands out
         self._available_unix: dict[int, float] = {}
         self._camera_due = 0  # frames due so far
         self._camera_grabbed = 0  # frames grabbed or dropped so far
-        self._sim_robot = SimulatedRobot(limits, insertion_mm=self.sim.state.insertion_mm)
+        self._sim_robot = SimulatedRobot(limits, insertion_mm=self._pose[0])
         self._camera_sim = SimulatedCamera(self._render_at, config.camera.fps, size)
         self._sensor_sim = SimulatedForceSensor(lambda t: tuple(self._resultant),
                                                 rate_hz=config.ft_sensor.rate_hz,
@@ -262,7 +453,6 @@ class DigitalTwin:
         self.ticks = 0
         self.tick_errors = 0
         self.last_error = ""
-        self.step_seconds = 0.0  # time of the last tick's simulator steps
 
     # --- clock ------------------------------------------------------------------------------
     def now_s(self) -> float:
@@ -276,13 +466,14 @@ class DigitalTwin:
     # --- static views -----------------------------------------------------------------------
     def roadmap(self) -> np.ndarray:
         """The empty vessel image (H, W) uint8, as the camera sees it (with sensor noise)."""
-        with self._render_lock:
-            return self.view.roadmap(self._roadmap_rng)
+        link = self._link
+        if link is None:
+            raise DeviceStateError("the digital twin is closed (start() opens it again)")
+        return link.roadmap()
 
     def base_px(self) -> tuple[float, float]:
         """Pixel [x, y] where the analysis window starts (BASE_OFFSET_MM past the access)."""
-        px = self.view.mm_to_px(self.base_mm[None, :])[0]
-        return float(px[0]), float(px[1])
+        return self._base_px
 
     def trial_config(self) -> TrialConfig:
         """The analysis settings that fit the twin: scale calibration, the base point and the
@@ -308,9 +499,95 @@ class DigitalTwin:
         """(fx, fy, fz, tx, ty, tz) true wire-on-phantom load now (N, N*mm)."""
         return self._resultant.copy()
 
+    def pose(self) -> tuple[float, float]:
+        """The simulated wire's (insertion_mm, rotation_deg) now."""
+        return self._pose
+
     def block(self) -> Block | None:
         """The motion the simulator refuses now (a dead end), or None."""
         return self._block
+
+    # --- the worker -------------------------------------------------------------------------
+    def _open_link(self, insertion_mm: float, rotation_deg: float, strict: bool) -> _Link:
+        """Start the engine at the pose (strict: a pose the simulator cannot reach raises;
+        else the wire starts from the nearest pose it can) and take over its first state."""
+        kind = _LocalLink if self.in_process else _ProcessLink
+        link = kind(self.config, insertion_mm, rotation_deg, self._sim_factory, strict)
+        self._apply(link.initial)
+        return link
+
+    def _apply(self, reply: StepReply) -> None:
+        wire = np.asarray(reply.wire_mm, float)
+        fx, fy, tz = reply.resultant
+        if np.isfinite(wire).all() and math.isfinite(fx + fy + tz):  # never NaN
+            self._wire_mm = wire
+            self._resultant = np.array([fx, fy, 0.0, 0.0, 0.0, tz])
+            self._pose = (float(reply.insertion_mm), float(reply.rotation_deg))
+        self.step_seconds, self.render_seconds = reply.step_s, reply.render_s
+
+    def down_message(self) -> str | None:
+        """Why the twin cannot make frames now (its worker restarting or failed), or None."""
+        return self._failed or self._down
+
+    def raise_if_down(self) -> None:
+        """TwinWorkerError while the worker is down or failed; DeviceStateError when closed."""
+        down = self.down_message()
+        if down is not None:
+            raise TwinWorkerError(down)
+        if self._link is None:
+            raise DeviceStateError("the digital twin is closed (start() opens it again)")
+
+    def _close_link(self) -> None:
+        with self._link_lock:
+            with self._frame_ready:  # no grab() is copying out of it once it is detached
+                link, self._link = self._link, None
+            if link is not None:
+                link.close()
+
+    def _worker_failed(self, exc: TwinWorkerError, external: Robot | None) -> None:
+        """The worker died or hung: stop the robot with the reason, restart the worker at the
+        last pose (MAX_RESTARTS a RESTART_WINDOW_S at most, then fail for good)."""
+        if self._stop.is_set():
+            return
+        message = str(exc)
+        self.tick_errors += 1
+        self.worker_failures += 1
+        self.last_error = message
+        self._down = f"{message}; restarting it"
+        with self._lock:
+            if self._sim_robot.status().ok:
+                self._sim_robot.emergency_stop(f"digital twin failed: {message}")
+        if external is not None:
+            try:
+                external.stop()
+            except Exception as stop_exc:  # reported; the restart goes on
+                self.last_error = f"{message}; stopping the robot failed: {stop_exc}"
+        now = time.monotonic()
+        self._failures.append(now)
+        while now - self._failures[0] > RESTART_WINDOW_S:
+            self._failures.popleft()
+        self._close_link()
+        if len(self._failures) > MAX_RESTARTS:
+            self._give_up(f"the digital twin worker failed {len(self._failures)} times in "
+                          f"{RESTART_WINDOW_S:g} s, not restarted (last: {message})")
+            return
+        with self._link_lock:
+            if self._stop.is_set():
+                return
+            try:
+                link = self._open_link(*self._pose, strict=False)
+            except Exception as start_exc:
+                self._give_up(f"the digital twin worker could not be restarted: {start_exc} "
+                              f"(after: {message})")
+                return
+            with self._frame_ready:
+                self._link, self._latest_slot = link, 0
+        self.worker_restarts += 1
+        self._down = None
+
+    def _give_up(self, message: str) -> None:
+        self._failed, self._down, self.last_error = message, None, message
+        self._stop.set()  # the thread ends: running is False, grab() raises the message
 
     # --- threads ----------------------------------------------------------------------------
     def follow(self, robot: Robot | None) -> None:
@@ -320,21 +597,30 @@ class DigitalTwin:
             self._external = robot
 
     def start(self) -> None:
-        """Start the real-time thread (idempotent)."""
+        """Start the real-time thread (idempotent); after close() or a failure the worker is
+        started again at the last pose."""
         if self._thread is not None and self._thread.is_alive():
             return
+        with self._link_lock:
+            if self._link is None:
+                link = self._open_link(*self._pose, strict=False)
+                with self._frame_ready:
+                    self._link, self._latest_slot = link, 0
+        self._failed = self._down = None
+        self._failures.clear()
         self._stop.clear()
         self._thread = threading.Thread(target=self._run, name="lumenforce-twin", daemon=True)
         self._thread.start()
 
     def close(self, timeout_s: float = 2.0) -> None:
-        """Stop the thread and the robot."""
+        """Stop the thread and the robot, end the worker and free its shared memory."""
         self._stop.set()
         if self._thread is not None:
             self._thread.join(timeout_s)
         self._thread = None
         with self._lock:
             self._sim_robot.stop()
+        self._close_link()
 
     @property
     def running(self) -> bool:
@@ -363,20 +649,26 @@ class DigitalTwin:
             external = self._external
         fps = self._camera_sim.fps
         due = math.floor(t_s * fps + 1e-9)
-        if due > self._camera_due:  # the wire moves once per frame, just before its exposure
+        new_frame = due > self._camera_due
+        slot = (self._latest_slot + 1) % FRAME_SLOTS  # not the one grab() hands out
+        if new_frame:  # the wire moves once per frame, just before its exposure
+            link = self._link
+            if link is None:
+                raise DeviceStateError("the digital twin is closed")
             tel = robot_tel if external is None else external.telemetry()
             t0 = time.perf_counter()
-            self._step_towards(tel.insertion_mm, tel.rotation_deg, external)
-            self.step_seconds = time.perf_counter() - t0
+            try:
+                self._step_towards(link, tel.insertion_mm, tel.rotation_deg, external, slot)
+            except TwinWorkerError as exc:
+                self._worker_failed(exc, external)
+                return
+            self.round_trip_seconds = time.perf_counter() - t0
         with self._ft_lock:
             if t_s > self._sensor_sim.now_s:
                 self._sensor_sim.advance_to(t_s)
-        if due > self._camera_due:
-            frame_t = self._camera_sim.frame_time_s(due - 1)
-            with self._render_lock:
-                image = self.view.frame(self._wire_mm, self._rng)
-            self._rendered = (frame_t, image)
+        if new_frame:
             with self._frame_ready:
+                self._latest_slot = slot
                 self._camera_sim.advance_to(max(t_s, self._camera_sim.now_s))
                 self._camera_due = due
                 self._available_unix[due - 1] = time.time()
@@ -386,34 +678,27 @@ class DigitalTwin:
         self.ticks += 1
 
     def _render_at(self, t_s: float) -> np.ndarray:
-        """SimulatedCamera's render callback: the frame the twin thread rendered for t_s, or
-        (if the thread has moved on) a fresh render of the present wire."""
-        rendered = self._rendered
-        if rendered is not None and abs(rendered[0] - t_s) < 1e-9:
-            return rendered[1]
-        with self._render_lock:
-            return self.view.frame(self._wire_mm, self._rng)
+        """SimulatedCamera's render callback (called in grab(), under _frame_ready): the
+        newest rendered frame's buffer, which the worker does not draw into meanwhile
+        (SimulatedCamera copies it out)."""
+        link = self._link
+        if link is None or not link.frames:
+            raise DeviceStateError("the digital twin is closed (start() opens it again)")
+        return link.frames[self._latest_slot]
 
     # --- physics ----------------------------------------------------------------------------
-    def _wire_polyline(self, state: WireState) -> np.ndarray:
-        shape = self.sim.shape_world(state)
-        if len(shape) < 2:
-            return self._proximal.copy()
-        return np.vstack([self._proximal, shape[1:, 1:3]])
-
-    def _step_towards(self, insertion_mm: float, rotation_deg: float,
-                      external: Robot | None) -> None:
-        """Up to MAX_SUBSTEPS_PER_TICK simulator steps towards the robot's pose, honouring
-        (and clearing) a block."""
-        state = self.sim.state
+    def _step_towards(self, link: _Link, insertion_mm: float, rotation_deg: float,
+                      external: Robot | None, slot: int) -> None:
+        """One frame: up to MAX_SUBSTEPS_PER_TICK simulator steps towards the robot's pose,
+        honouring (and clearing) a block, and the frame rendered into `slot`."""
+        ins, rot = self._pose
         target_ins, target_rot = float(insertion_mm), float(rotation_deg)
         if not (math.isfinite(target_ins) and math.isfinite(target_rot)):
-            return
+            target_ins, target_rot = ins, rot  # no motion; the frame is still drawn
         target_ins = max(target_ins, 0.0)
         block = self._block
-        if block is not None and (
-                abs(state.insertion_mm - block.insertion_mm) >= UNBLOCK_MM
-                or abs(state.rotation_deg - block.rotation_deg) >= ROTATION_RETRY_DEG):
+        if block is not None and (abs(ins - block.insertion_mm) >= UNBLOCK_MM
+                                  or abs(rot - block.rotation_deg) >= ROTATION_RETRY_DEG):
             with self._lock:  # the wire moved another way (targets are clamped): retry
                 self._block = block = None
         if block is not None:
@@ -425,34 +710,16 @@ class DigitalTwin:
                 target_rot = min(target_rot, block.rotation_deg)
             elif block.rotation_sign < 0:
                 target_rot = max(target_rot, block.rotation_deg)
-        for _ in range(MAX_SUBSTEPS_PER_TICK):
-            state = self.sim.state
-            d_ins = target_ins - state.insertion_mm
-            d_rot = target_rot - state.rotation_deg
-            if abs(d_ins) < 1e-6 and abs(d_rot) < 1e-6:
-                return
-            scale = min(1.0, self.sim.settings.substep_mm / max(abs(d_ins), 1e-12),
-                        _SUBSTEP_DEG / max(abs(d_rot), 1e-12))
-            ins = state.insertion_mm + d_ins * scale
-            rot = state.rotation_deg + d_rot * scale
-            try:
-                new = self.sim.step(ins, rot)
-                if not (np.all(np.isfinite(new.xy)) and np.all(np.isfinite(new.point_force_n))):
-                    raise SimulationError(f"non-finite wire state at {ins:.2f} mm")
-            except SimulationError as exc:
-                self.sim.state = state
-                self._blocked(state, d_ins, d_rot, str(exc), external)
-                return
-            wire = self._wire_polyline(new)
-            fx, fy, tz = self.sim.resultant_on_phantom(new)
-            self._wire_mm = wire
-            self._resultant = np.array([fx, fy, 0.0, 0.0, 0.0, tz])
+        reply = link.step(target_ins, target_rot, slot)
+        self._apply(reply)
+        if reply.error is not None:
+            self._blocked(reply, external)
 
-    def _blocked(self, state: WireState, d_ins: float, d_rot: float, message: str,
-                 external: Robot | None) -> None:
+    def _blocked(self, reply: StepReply, external: Robot | None) -> None:
         """Stop the robot at once and refuse the failing direction."""
-        block = Block(state.insertion_mm, state.rotation_deg, _sign(d_ins), _sign(d_rot),
-                      message, time.time())
+        message = reply.error or "the simulator refused the step"
+        block = Block(reply.insertion_mm, reply.rotation_deg, reply.error_insertion_sign,
+                      reply.error_rotation_sign, message, time.time())
         with self._lock:
             self._block = block
             if external is None and self._sim_robot.status().ok:
@@ -462,10 +729,17 @@ class DigitalTwin:
             external.stop()
 
     def status(self) -> dict[str, Any]:
-        """The twin's health: thread alive, ticks, errors, the block message."""
-        block = self._block
+        """The twin's health: thread alive, ticks, errors, the block message, the worker."""
+        block, link = self._block, self._link
+        ins, rot = self._pose
         return {"running": self.running, "ticks": self.ticks, "tick_errors": self.tick_errors,
                 "last_error": self.last_error, "blocked": None if block is None else block.message,
-                "insertion_mm": float(self.sim.state.insertion_mm),
-                "rotation_deg": float(self.sim.state.rotation_deg),
-                "step_ms": 1e3 * self.step_seconds}
+                "insertion_mm": ins, "rotation_deg": rot, "step_ms": 1e3 * self.step_seconds,
+                "render_ms": 1e3 * self.render_seconds,
+                "round_trip_ms": 1e3 * self.round_trip_seconds,
+                "worker": {"mode": "thread" if self.in_process else "process",
+                           "pid": None if link is None else link.pid,
+                           "shm_name": getattr(link, "shm_name", None),
+                           "alive": link is not None and link.alive,
+                           "failures": self.worker_failures, "restarts": self.worker_restarts,
+                           "down": self._down, "failed": self._failed}}

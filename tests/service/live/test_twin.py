@@ -1,22 +1,62 @@
-"""DigitalTwin: wall-clock stepping, frames and F/T, simulator errors stop the robot."""
+"""DigitalTwin: wall-clock stepping, frames and F/T, simulator errors stop the robot, and the
+worker process (crash restart, dies with its parent, shared memory unlinked)."""
 
+import os
+import subprocess
+import sys
+import textwrap
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from lumenforce.devices.protocols import Camera, ForceSensor, Robot
+from lumenforce.devices.protocols import Camera, DeviceError, ForceSensor, Robot
 from lumenforce.service.config import rig_config_from_dict
-from lumenforce.service.twin import DigitalTwin
-from lumenforce.sim.navigation import SimulationError
+from lumenforce.service.twin import DigitalTwin, TwinWorkerError
+from lumenforce.sim.navigation import GuidewireSimulator, SimulationError
+
+CONFIG = rig_config_from_dict({"simulation": {"mm_per_px": 0.4}}, environ={})
+SHM_DIR = Path("/dev/shm")
+
+
+class DeadEndSimulator(GuidewireSimulator):
+    """The real simulator with a closed end at LIMIT_MM (a picklable sim_factory)."""
+
+    LIMIT_MM = 62.0
+
+    def step(self, insertion_mm, rotation_deg):
+        if insertion_mm > self.LIMIT_MM:
+            raise SimulationError("dead end: the tip is against the closed end (test)")
+        return super().step(insertion_mm, rotation_deg)
+
+
+def _gone(pid: int) -> bool:
+    """The process has exited (a zombie nobody reaped counts as gone)."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except FileNotFoundError:
+        return True
+    return stat.rsplit(")", 1)[1].split()[0] in ("Z", "X")
+
+
+def _wait(predicate, timeout_s: float) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while not predicate():
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(0.02)
+    return True
 
 
 @pytest.fixture(scope="module")
 def twin():
-    config = rig_config_from_dict({"simulation": {"mm_per_px": 0.4}}, environ={})
-    t = DigitalTwin(config, insertion_mm=60.0)
+    t = DigitalTwin(CONFIG, insertion_mm=60.0)
+    t.start()
     yield t
+    worker = t.status()["worker"]
     t.close()
+    assert _gone(worker["pid"]) and not (SHM_DIR / worker["shm_name"]).exists()
 
 
 def test_devices_implement_the_protocols(twin):
@@ -27,68 +67,128 @@ def test_devices_implement_the_protocols(twin):
     cfg = twin.trial_config()
     assert cfg.calibration.mm_per_px == 0.4
     np.testing.assert_allclose(cfg.base.point_px, twin.base_px())
-    assert twin.roadmap().shape == (540, 960)
+    # the base point: BASE_OFFSET_MM past the access point along the access, at 0.4 mm/px
+    from lumenforce.sim.trial import BASE_OFFSET_MM
+    p = twin.phantom
+    expected = (np.asarray(p.access_point_mm) + BASE_OFFSET_MM * np.asarray(p.access_direction))
+    np.testing.assert_allclose(twin.base_px(), expected / 0.4)
+    roadmap = twin.roadmap()
+    assert roadmap.shape == (540, 960) and roadmap.dtype == np.uint8
     assert len(twin.wall_polylines_mm()) >= 2
+    worker = twin.status()["worker"]
+    assert worker["mode"] == "process" and worker["alive"] and worker["pid"] != os.getpid()
+    assert (SHM_DIR / worker["shm_name"]).exists()
 
 
 def test_robot_motion_moves_the_wire_in_real_time(twin):
+    start = twin.robot.telemetry().insertion_mm
+    twin.robot.command_velocity(10.0, 0.0)
+    t0 = time.monotonic()
+    time.sleep(1.0)
+    twin.robot.stop()
+    elapsed = time.monotonic() - t0
+    moved = twin.robot.telemetry().insertion_mm - start
+    # 10 mm/s after a 0.2 s ramp at 50 mm/s^2: 10 * (elapsed - 0.1) mm, within a tick
+    assert moved == pytest.approx(10.0 * (elapsed - 0.1), abs=1.0)
+    time.sleep(0.5)
+    assert twin.pose()[0] == pytest.approx(twin.robot.telemetry().insertion_mm, abs=0.01)
+    wire = twin.wire_mm()
+    assert np.isfinite(wire).all() and wire.shape[1] == 2
+    assert twin.camera.wait_frame(1.0)
+    frame = twin.camera.grab()
+    assert frame is not None and frame.image.shape == (540, 960)
+    assert not frame.image.flags.writeable
+    # the wire is drawn darker than the empty vessel at its tip
+    tip_px = np.round(wire[-3] / 0.4).astype(int)
+    window = (slice(tip_px[1] - 2, tip_px[1] + 3), slice(tip_px[0] - 2, tip_px[0] + 3))
+    assert frame.image[window].mean() < twin.roadmap()[window].mean() - 10
+    assert abs(twin.camera.captured_unix_s(frame) - time.time()) < 0.5
+    samples = twin.ft_sensor.read()
+    assert samples and all(np.isfinite(s.as_tuple()).all() for s in samples)
+    assert twin.status()["tick_errors"] == 0
+
+
+@pytest.mark.parametrize("in_process", [True, False], ids=["thread", "process"])
+def test_a_simulator_error_stops_the_robot_and_refuses_that_direction(in_process):
+    twin = DigitalTwin(CONFIG, insertion_mm=60.0, in_process=in_process,
+                       sim_factory=DeadEndSimulator)
     twin.start()
-    try:
-        start = twin.robot.telemetry().insertion_mm
-        twin.robot.command_velocity(10.0, 0.0)
-        t0 = time.monotonic()
-        time.sleep(1.0)
-        twin.robot.stop()
-        elapsed = time.monotonic() - t0
-        moved = twin.robot.telemetry().insertion_mm - start
-        # 10 mm/s after a 0.2 s ramp at 50 mm/s^2: 10 * (elapsed - 0.1) mm, within a tick
-        assert moved == pytest.approx(10.0 * (elapsed - 0.1), abs=1.0)
-        time.sleep(0.5)
-        assert twin.sim.state.insertion_mm == pytest.approx(
-            twin.robot.telemetry().insertion_mm, abs=0.01)
-        assert twin.camera.wait_frame(1.0)
-        frame = twin.camera.grab()
-        assert frame is not None and frame.image.shape == (540, 960)
-        assert abs(twin.camera.captured_unix_s(frame) - time.time()) < 0.5
-        samples = twin.ft_sensor.read()
-        assert samples and all(np.isfinite(s.as_tuple()).all() for s in samples)
-        assert twin.status()["tick_errors"] == 0
-    finally:
-        twin.close()
-
-
-def test_a_simulator_error_stops_the_robot_and_refuses_that_direction(twin, monkeypatch):
-    limit = twin.sim.state.insertion_mm + 2.0
-    real_step = twin.sim.step
-
-    def step(insertion_mm, rotation_deg):
-        if insertion_mm > limit:
-            raise SimulationError("dead end: the tip is against the closed end (test)")
-        return real_step(insertion_mm, rotation_deg)
-
-    monkeypatch.setattr(twin.sim, "step", step)
-    twin.start()
+    worker = twin.status()["worker"]
     try:
         twin.robot.command_velocity(10.0, 0.0)
-        deadline = time.monotonic() + 3.0
-        while twin.block() is None and time.monotonic() < deadline:
-            time.sleep(0.02)
-        assert twin.block() is not None
+        assert _wait(lambda: twin.block() is not None, 3.0)
         time.sleep(0.1)
         tel = twin.robot.telemetry()
         assert tel.insertion_mm_s == 0.0 and tel.state == "limit"
         assert "dead end" in tel.message
-        assert twin.sim.state.insertion_mm <= limit
-        assert np.isfinite(twin.wire_mm()).all()
+        assert twin.pose()[0] <= DeadEndSimulator.LIMIT_MM
+        assert np.isfinite(twin.wire_mm()).all() and np.isfinite(twin.resultant()).all()
         refused = twin.robot.command_velocity(5.0, 0.0)
         assert refused.insertion_mm_s == 0.0 and "dead end" in (refused.reason or "")
         back = twin.robot.command_velocity(-5.0, 0.0)  # retraction is allowed
         assert back.insertion_mm_s == -5.0
-        deadline = time.monotonic() + 3.0
-        while twin.block() is not None and time.monotonic() < deadline:
-            time.sleep(0.02)
-        assert twin.block() is None  # backing off clears it
+        assert _wait(lambda: twin.block() is None, 3.0)  # backing off clears it
         twin.robot.stop()
-        assert twin.running
+        assert twin.running and twin.status()["tick_errors"] == 0
     finally:
         twin.close()
+    assert not twin.running
+    if not in_process:  # close() joined the worker and unlinked its memory
+        assert _gone(worker["pid"]) and not (SHM_DIR / worker["shm_name"]).exists()
+
+
+def test_a_crashed_worker_is_reported_and_restarted(twin):
+    old = twin.status()["worker"]
+    os.kill(old["pid"], 9)
+    assert _wait(lambda: not twin.camera.status().ok, 3.0)
+    assert "died" in twin.camera.status().message
+    with pytest.raises(DeviceError, match="died"):
+        twin.camera.grab()
+    tel = twin.robot.telemetry()
+    assert tel.state == "fault" and "digital twin failed" in tel.message
+    assert _wait(lambda: twin.status()["worker"]["restarts"] == 1, 60.0)
+    new = twin.status()
+    assert new["worker"]["alive"] and new["worker"]["pid"] != old["pid"]
+    assert "killed by signal 9" in new["last_error"] and new["worker"]["failures"] == 1
+    assert _gone(old["pid"]) and not (SHM_DIR / old["shm_name"]).exists()
+    assert twin.camera.status().ok
+    # the wire restarts where it was and the operator can drive again after a reset
+    assert twin.pose()[0] == pytest.approx(tel.insertion_mm, abs=0.01)
+    twin.robot.reset()
+    start = twin.robot.telemetry().insertion_mm
+    twin.robot.command_velocity(-10.0, 0.0)
+    time.sleep(0.6)
+    twin.robot.stop()
+    assert _wait(lambda: abs(twin.pose()[0] - twin.robot.telemetry().insertion_mm) < 0.01, 2.0)
+    assert twin.pose()[0] < start - 2.0
+    assert twin.camera.wait_frame(1.0) and twin.camera.grab() is not None
+    assert twin.running
+
+
+def test_a_failed_start_is_reported_clearly():
+    before = set(SHM_DIR.glob(f"lumenforce_twin_{os.getpid()}_*"))
+    with pytest.raises(TwinWorkerError, match="could not start: SimulationError: dead end"):
+        DigitalTwin(CONFIG, insertion_mm=70.0, sim_factory=DeadEndSimulator)
+    assert set(SHM_DIR.glob(f"lumenforce_twin_{os.getpid()}_*")) == before  # unlinked
+
+
+def test_the_worker_dies_with_its_parent(tmp_path):
+    script = tmp_path / "parent.py"
+    script.write_text(textwrap.dedent("""
+        import os, signal
+        from lumenforce.service.config import rig_config_from_dict
+        from lumenforce.service.twin import DigitalTwin
+        if __name__ == "__main__":
+            config = rig_config_from_dict({"simulation": {"mm_per_px": 0.8}}, environ={})
+            twin = DigitalTwin(config)
+            twin.start()
+            worker = twin.status()["worker"]
+            print(worker["pid"], worker["shm_name"], flush=True)
+            os.kill(os.getpid(), signal.SIGKILL)  # a crash: no close(), no atexit
+    """))
+    proc = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
+                          timeout=120)
+    assert proc.returncode == -9, proc.stderr
+    pid, shm_name = proc.stdout.split()
+    assert _wait(lambda: _gone(int(pid)), 10.0)
+    assert _wait(lambda: not (SHM_DIR / shm_name).exists(), 10.0)  # the resource tracker's
