@@ -1,36 +1,41 @@
 """`lumenforce bench service`: does the live service keep up with the camera, with 20 clients?
 
 The digital twin at 30 FPS and 1080p (the default rig), the robot pushing the wire back and
-forth (10 mm/s, turning 30 deg/s) between 80 and 200 mm. Websocket clients (in their own
-thread and event loop) receive the live messages; the frame-to-delivery latency of every frame
-message is the client's receive time minus the frame's captured_unix_s (when the camera made
-the frame available). Targets (issue 5): p50 <= 15 ms, p99 <= 40 ms, loop rate = camera rate.
+forth (10 mm/s, turning 30 deg/s) between 80 and 200 mm. Websocket clients (in a child
+process of their own, as browsers are elsewhere) receive the live messages; the
+frame-to-delivery latency of every frame message is the client's receive time minus the
+frame's captured_unix_s (when the camera made the frame available). Targets (issue 5): p50
+<= 15 ms, p99 <= 40 ms, loop rate = camera rate.
 
-url=None runs the service in-process: twin + LiveLoop + Hub, served by a minimal websockets
-server over the Hub (what the /ws/live route does); url="ws://host:port/ws/live?token=..."
-connects the clients to a running `lumenforce serve` instead (its loop rate then comes from
-the "health" messages). Each of `repeats` windows of `seconds` gives p50/p99; the report is
-their median.
+url=None starts `lumenforce serve` on the twin in a child process (the whole service: FastAPI
+on uvicorn, the loop, the twin's worker) and an operator thread holds the jog over REST;
+url="ws://host:port/ws/live?token=..." measures a running service instead. The loop rate
+comes from the service's "health" messages. Each of `repeats` windows of `seconds` gives
+p50/p99; the report is their median.
 """
 
 from __future__ import annotations
 
 import asyncio
 import json
+import secrets
+import signal
+import socket
 import statistics
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
-import cv2
+import httpx
 import numpy as np
 
 P50_TARGET_MS = 15.0
 P99_TARGET_MS = 40.0
-GIL_SWITCH_S = 0.0005
 
 
 class _Clients:
@@ -103,17 +108,24 @@ async def _client_swarm(url: str, n: int, duration_s: float) -> None:
             count[0] += 1
             if count[0] == n:
                 ready.set()
-            while time.monotonic() < end:
-                try:
-                    raw = await asyncio.wait_for(ws.recv(), 0.5)
-                except TimeoutError:
-                    continue
-                now = time.time()
-                message = json.loads(raw)
-                if message.get("type") == "frame" and message.get("captured_unix_s"):
-                    latencies.append(1e3 * (now - message["captured_unix_s"]))
-                elif message.get("type") == "health":
-                    health[:] = [message]
+
+            async def close_at_end() -> None:
+                await asyncio.sleep(max(0.0, end - time.monotonic()))
+                await ws.close()
+
+            closer = asyncio.create_task(close_at_end())
+            try:
+                async for raw in ws:  # a browser parses what it draws: frames and health
+                    now = time.time()
+                    head = raw[:40] if isinstance(raw, str) else ""
+                    if '"frame"' in head:
+                        message = json.loads(raw)
+                        if message.get("captured_unix_s"):
+                            latencies.append(1e3 * (now - message["captured_unix_s"]))
+                    elif '"health"' in head:
+                        health[:] = [json.loads(raw)]
+            finally:
+                closer.cancel()
 
     async def report(ready: asyncio.Event) -> None:
         await ready.wait()
@@ -137,64 +149,74 @@ async def _client_swarm(url: str, n: int, duration_s: float) -> None:
     await asyncio.gather(*tasks, reporter)
 
 
-class _HubServer:
-    """A minimal /ws/live over a Hub (what the service's websocket route does), in a thread
-    with its own event loop; `url` once started."""
+class _Service:
+    """`lumenforce serve` on the digital twin in a child process (a temporary data folder,
+    known tokens, a free port): what the clinician's browser connects to."""
 
-    def __init__(self, hub: Any) -> None:
-        self.hub = hub
-        self.url = ""
-        self._ready = threading.Event()
-        self._loop: asyncio.AbstractEventLoop | None = None
-        self._stopped: asyncio.Event | None = None
-        self._thread = threading.Thread(target=lambda: asyncio.run(self._main()),
-                                        name="bench-server", daemon=True)
+    def __init__(self, root: Path) -> None:
+        self.tokens = {role: secrets.token_urlsafe(18) for role in ("viewer", "operator",
+                                                                      "researcher")}
+        with socket.socket() as sock:
+            sock.bind(("127.0.0.1", 0))
+            self.port = int(sock.getsockname()[1])
+        self.rig = root / "rig.toml"
+        self.rig.write_text(
+            f'[server]\nport = {self.port}\ndata_dir = "data"\n[auth]\n'
+            + "".join(f'{role}_token = "{token}"\n' for role, token in self.tokens.items()))
+        self.log = root / "serve.log"
+        self.base = f"http://127.0.0.1:{self.port}"
+        self.ws_url = f"ws://127.0.0.1:{self.port}/ws/live?token={self.tokens['viewer']}"
+        self._proc: subprocess.Popen[bytes] | None = None
 
-    def start(self) -> None:
-        self._thread.start()
-        if not self._ready.wait(10.0):
-            raise RuntimeError("the bench's websocket server did not start")
+    def start(self, timeout_s: float = 120.0) -> None:
+        with self.log.open("ab") as log:
+            self._proc = subprocess.Popen([sys.executable, "-m", "lumenforce", "serve",
+                                           "--config", str(self.rig)],
+                                          stdout=subprocess.DEVNULL, stderr=log)
+        deadline = time.monotonic() + timeout_s
+        with self.client("viewer") as client:
+            while time.monotonic() < deadline:
+                if self._proc.poll() is not None:
+                    raise RuntimeError(f"lumenforce serve exited: {self.log.read_text()}")
+                try:
+                    if client.get("/api/health").status_code == 200:
+                        return
+                except httpx.TransportError:
+                    pass
+                time.sleep(0.3)
+        raise RuntimeError(f"lumenforce serve did not come up: {self.log.read_text()}")
+
+    def client(self, role: str) -> httpx.Client:
+        return httpx.Client(base_url=self.base, timeout=5.0,
+                            headers={"Authorization": f"Bearer {self.tokens[role]}"})
 
     def stop(self) -> None:
-        if self._loop is not None and self._stopped is not None:
-            self._loop.call_soon_threadsafe(self._stopped.set)
-        self._thread.join(5.0)
-
-    async def _main(self) -> None:
-        from websockets.asyncio.server import ServerConnection, serve
-        from websockets.exceptions import ConnectionClosed
-
-        async def handler(connection: ServerConnection) -> None:
-            async with self.hub.subscribe() as subscription:
-                try:
-                    while True:
-                        for text in await subscription.next_text():
-                            await connection.send(text)
-                except ConnectionClosed:
-                    return
-
-        self._loop = asyncio.get_running_loop()
-        self._stopped = asyncio.Event()
-        async with serve(handler, "127.0.0.1", 0, max_size=None) as server:
-            port = next(iter(server.sockets)).getsockname()[1]
-            self.url = f"ws://127.0.0.1:{port}/ws/live"
-            self._ready.set()
-            await self._stopped.wait()
+        if self._proc is None:
+            return
+        self._proc.send_signal(signal.SIGINT)
+        try:
+            self._proc.wait(20.0)
+        except subprocess.TimeoutExpired:
+            self._proc.kill()
+            self._proc.wait(5.0)
 
 
-def _drive(robot: Any, stop: threading.Event, insertion_mm_s: float, rotation_deg_s: float,
-           lo_mm: float = 80.0, hi_mm: float = 200.0) -> None:
-    """Push the wire back and forth between lo_mm and hi_mm, turning it, until stop."""
+def _drive(service: _Service, stop: threading.Event, insertion_mm_s: float,
+           rotation_deg_s: float, lo_mm: float = 80.0, hi_mm: float = 200.0) -> None:
+    """The operator: holds the jog (renewed every 0.1 s) pushing the wire back and forth
+    between lo_mm and hi_mm, turning it, until stop."""
     direction = 1.0
-    while not stop.is_set():
-        tel = robot.telemetry()
-        if direction > 0 and (tel.insertion_mm >= hi_mm or tel.state == "limit"):
-            direction = -1.0
-        elif direction < 0 and tel.insertion_mm <= lo_mm:
-            direction = 1.0
-        robot.command_velocity(direction * insertion_mm_s, rotation_deg_s * direction)
-        stop.wait(0.1)
-    robot.stop()
+    with service.client("operator") as operator:
+        while not stop.is_set():
+            robot = operator.get("/api/robot").json()
+            if direction > 0 and (robot["insertion_mm"] >= hi_mm or robot["state"] == "limit"):
+                direction = -1.0
+            elif direction < 0 and robot["insertion_mm"] <= lo_mm:
+                direction = 1.0
+            operator.post("/api/robot/jog", json={"insertion_mm_s": direction * insertion_mm_s,
+                                                  "rotation_deg_s": direction * rotation_deg_s})
+            stop.wait(0.1)
+        operator.post("/api/robot/stop")
 
 
 def _p(values: list[float], q: float) -> float:
@@ -204,61 +226,39 @@ def _p(values: list[float], q: float) -> float:
 def run_service_bench(echo: Callable[[str], None] = print, seconds: float = 10.0,
                       clients: int = 20, url: str | None = None, *, repeats: int = 3,
                       warmup_s: float = 3.0, insertion_mm_s: float = 10.0,
-                      rotation_deg_s: float = 30.0,
-                      switch_interval_s: float | None = GIL_SWITCH_S) -> dict[str, Any]:
+                      rotation_deg_s: float = 30.0, lo_start_mm: float = 80.0
+                      ) -> dict[str, Any]:
     """Run the benchmark; returns medians over `repeats` windows of latency p50/p99 (ms),
     loop and camera rates (frames/s), dropped frames and whether the targets are met.
-    switch_interval_s: sys.setswitchinterval for the in-process service while it runs (None:
-    the interpreter's, 5 ms by default)."""
+    url=None starts `lumenforce serve` on the twin and drives its robot over REST until the
+    wire is lo_start_mm in (then back and forth); a url measures a running service."""
     if repeats < 1 or seconds <= 0 or clients < 1:
         raise ValueError(f"repeats, seconds and clients must be positive, got {repeats}, "
                          f"{seconds}, {clients}")
     stack: list[Callable[[], None]] = []
-    # the loop and the server share one interpreter (the twin's physics and rendering run in
-    # its worker process): a short GIL switch interval lets the frame worker in sooner, and
-    # single-threaded OpenCV stops the analysis oversubscribing the 2 cores
-    interval, cv_threads = sys.getswitchinterval(), cv2.getNumThreads()
-    if switch_interval_s is not None:
-        sys.setswitchinterval(switch_interval_s)
-    cv2.setNumThreads(1)
-
-    def restore() -> None:
-        sys.setswitchinterval(interval)
-        cv2.setNumThreads(cv_threads)
-
-    stack.append(restore)
-    loop = None
     camera_fps = None
     try:
         if url is None:
-            from ..service.config import load_rig_config
-            from ..service.hub import Hub
-            from ..service.loop import LiveLoop, analyzer_factory
-            from ..service.twin import DigitalTwin
-
-            echo("starting the digital twin (1080p, 30 FPS) ...")
-            config = load_rig_config(None, environ={})
-            twin = DigitalTwin(config, insertion_mm=80.0)
-            hub = Hub()
-            loop = LiveLoop(twin.camera, analyzer_factory(twin.trial_config(), twin.roadmap),
-                            hub, None, twin.robot.telemetry, twin.ft_sensor, config=config,
-                            frame_unix_s=twin.camera.captured_unix_s,
-                            wall_mm=twin.wall_polylines_mm())
-            server = _HubServer(hub)
-            server.start()
-            stack.append(server.stop)
-            twin.start()
-            stack.append(twin.close)
-            loop.start()
-            stack.append(loop.close)
+            echo("starting lumenforce serve on the digital twin (1080p, 30 FPS) ...")
+            folder = tempfile.TemporaryDirectory(prefix="lumenforce-bench-")
+            stack.append(folder.cleanup)
+            service = _Service(Path(folder.name))
+            service.start()
+            stack.append(service.stop)
             stop_drive = threading.Event()
-            driver = threading.Thread(target=_drive, args=(twin.robot, stop_drive,
+            driver = threading.Thread(target=_drive, args=(service, stop_drive,
                                                            insertion_mm_s, rotation_deg_s),
                                       daemon=True)
             driver.start()
+            stack.append(driver.join)
             stack.append(stop_drive.set)
-            target = server.url
-            camera_fps = twin.camera.fps
+            target = service.ws_url
+            # the wire into view before the clients measure
+            deadline = time.monotonic() + 60.0
+            with service.client("viewer") as viewer:
+                while (viewer.get("/api/robot").json()["insertion_mm"] < lo_start_mm
+                       and time.monotonic() < deadline):
+                    time.sleep(0.5)
         else:
             target = url
         echo(f"connecting {clients} websocket clients to {target} ...")
@@ -269,19 +269,19 @@ def run_service_bench(echo: Callable[[str], None] = print, seconds: float = 10.0
         swarm.take()
         windows: list[dict[str, float]] = []
         for k in range(repeats):
-            frames0 = loop.frames if loop is not None else 0
-            dropped0 = loop.dropped_frames if loop is not None else 0
+            before = dict(swarm.health or {})
             t0 = time.monotonic()
             time.sleep(seconds)
             elapsed = time.monotonic() - t0
             lat = swarm.take()
-            if loop is not None:
-                loop_fps = (loop.frames - frames0) / elapsed
-                dropped = float(loop.dropped_frames - dropped0)
+            stats = swarm.health or {}
+            camera_fps = stats.get("camera_fps", camera_fps)
+            if before.get("frames") is not None and stats.get("frames") is not None:
+                loop_fps = (float(stats["frames"]) - float(before["frames"])) / elapsed
+                dropped = float(stats.get("dropped_frames", 0)) - float(
+                    before.get("dropped_frames", 0))
             else:
-                stats = swarm.health or {}
-                loop_fps = float(stats.get("loop_fps") or len(lat) / max(clients, 1) / elapsed)
-                camera_fps = stats.get("camera_fps", camera_fps)
+                loop_fps = float(stats.get("loop_fps") or len(lat) / clients / elapsed)
                 dropped = float(stats.get("dropped_frames") or 0)
             window = {"p50_ms": _p(lat, 50), "p99_ms": _p(lat, 99), "loop_fps": loop_fps,
                       "dropped_frames": dropped, "deliveries": float(len(lat))}
@@ -295,8 +295,7 @@ def run_service_bench(echo: Callable[[str], None] = print, seconds: float = 10.0
     result: dict[str, Any] = {key: statistics.median(w[key] for w in windows)
                               for key in windows[0]}
     result.update({"clients": clients, "camera_fps": camera_fps, "seconds": seconds,
-                   "repeats": repeats, "url": url, "switch_interval_s": sys.getswitchinterval()
-                   if switch_interval_s is None else switch_interval_s})
+                   "repeats": repeats, "url": url})
     result["meets_targets"] = bool(
         result["p50_ms"] <= P50_TARGET_MS and result["p99_ms"] <= P99_TARGET_MS
         and camera_fps is not None and result["loop_fps"] >= 0.95 * float(camera_fps))

@@ -61,6 +61,13 @@ class Subscription:
         self._ready = asyncio.Event()
         self.superseded = 0  # messages replaced before this client took them
         self.delivered = 0
+        self.closed = False
+
+    def close(self) -> None:
+        """The client went away: a waiting next() returns (empty) at once, and so do later
+        ones."""
+        self.closed = True
+        self._ready.set()
 
     def _put(self, envelope: Envelope) -> None:
         if self._slots.pop(envelope.key, None) is not None:
@@ -72,11 +79,19 @@ class Subscription:
         """The pending newest messages, oldest first; waits for one (at most timeout_s: then
         an empty list)."""
         if not self._slots:
+            if self.closed:
+                return []
             self._ready.clear()
+            if timeout_s is None:  # no timer task: the common, per-batch path
+                await self._ready.wait()
+                return self._take()
             try:
                 await asyncio.wait_for(self._ready.wait(), timeout_s)
             except TimeoutError:
                 return []
+        return self._take()
+
+    def _take(self) -> list[Envelope]:
         out = list(self._slots.values())
         self._slots.clear()
         self._ready.clear()

@@ -36,15 +36,12 @@ async def live(websocket: WebSocket, token: str | None = None) -> None:
     closed = asyncio.ensure_future(_until_closed(websocket))
     try:
         async with runtime.hub.subscribe(replay=True) as subscription:
+            # a client that goes away ends the subscription's wait; no task or timer per
+            # batch (at 20 clients x ~120 messages/s that overhead delayed the frames)
+            closed.add_done_callback(lambda _: subscription.close())
             await websocket.send_text(json.dumps(runtime.hello(role.value), allow_nan=False))
-            while not closed.done():
-                pending = asyncio.ensure_future(subscription.next_text())
-                done, _ = await asyncio.wait({pending, closed},
-                                             return_when=asyncio.FIRST_COMPLETED)
-                if pending not in done:
-                    pending.cancel()
-                    break
-                for text in pending.result():
+            while not subscription.closed:
+                for text in await subscription.next_text():
                     await websocket.send_text(text)
     except (WebSocketDisconnect, RuntimeError):
         pass  # the client went away mid-send
