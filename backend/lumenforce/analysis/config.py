@@ -26,10 +26,12 @@ from pydantic import (
     model_validator,
 )
 
+from lumenforce.core.calibration import Calibration
 from lumenforce.core.fem.case import MAX_ELEMENTS
 from lumenforce.core.profiles import ALIASES, PROFILES, UnknownProfileError, get_profile
 from lumenforce.core.segmentation.types import SegmentationParams
 from lumenforce.errors import LumenForceError
+from lumenforce.io.calibration_json import load_calibration
 from lumenforce.io.profile_csv import read_ei_profile_csv
 
 _SEG = SegmentationParams()
@@ -104,6 +106,15 @@ class CalibrationConfig(_Section):
         if self.mm_per_px is not None:
             return "scale"
         return "homography" if self.homography is not None else "file"
+
+    def to_calibration(self) -> Calibration:
+        """The Calibration this section gives (a scale, a homography or the file's)."""
+        if self.mm_per_px is not None:
+            return Calibration.from_scale(float(self.mm_per_px))
+        if self.homography is not None:
+            return Calibration.from_homography(np.asarray(self.homography, dtype=float))
+        assert self.file is not None  # the section allows exactly one of the three
+        return load_calibration(self.file)
 
     def matrix(self) -> np.ndarray | None:
         """3x3 px -> mm homography (scale: diag(s, s, 1), no axis flip); None for a file."""
@@ -322,20 +333,24 @@ def trial_config_from_dict(data: dict, source: str | Path = "<config>",
     return cfg
 
 
-def load_trial_config(path: str | Path) -> TrialConfig:
-    """Read and validate TRIAL.toml; errors name the file and the dotted key."""
-    path = Path(path)
+def read_toml(path: Path, error: type[TrialConfigError] = TrialConfigError) -> dict[str, Any]:
+    """The parsed TOML file; unreadable, non-UTF-8 or invalid files raise `error` naming it."""
     try:
         text = path.read_bytes().decode("utf-8")
     except OSError as exc:
-        raise TrialConfigError(str(path), None, f"cannot read ({exc.strerror or exc})") from None
+        raise error(str(path), None, f"cannot read ({exc.strerror or exc})") from None
     except UnicodeDecodeError:
-        raise TrialConfigError(str(path), None, "not a UTF-8 text file") from None
+        raise error(str(path), None, "not a UTF-8 text file") from None
     try:
-        data = tomllib.loads(text)
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise TrialConfigError(str(path), None, f"invalid TOML: {exc}") from None
-    return trial_config_from_dict(data, path, path.parent)
+        raise error(str(path), None, f"invalid TOML: {exc}") from None
+
+
+def load_trial_config(path: str | Path) -> TrialConfig:
+    """Read and validate TRIAL.toml; errors name the file and the dotted key."""
+    path = Path(path)
+    return trial_config_from_dict(read_toml(path), path, path.parent)
 
 
 def trial_toml(mm_per_px: float, base_px: tuple[float, float], profile: str = "stiff-035",

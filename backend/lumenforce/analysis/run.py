@@ -12,7 +12,6 @@ import numpy as np
 
 from ..core.calibration import Calibration
 from ..errors import LumenForceError
-from ..io.calibration_json import load_calibration
 from .config import TrialConfig, load_trial_config
 from .outputs import CONTACT_COLUMNS, FRAME_COLUMNS, CsvLog, write_summary
 from .overlay import OverlayWriter
@@ -26,13 +25,7 @@ class AnalysisError(LumenForceError):
 
 
 def calibration_of(config: TrialConfig) -> Calibration:
-    cal = config.calibration
-    if cal.mm_per_px is not None:
-        return Calibration.from_scale(float(cal.mm_per_px))
-    if cal.homography is not None:
-        return Calibration.from_homography(np.asarray(cal.homography, dtype=float))
-    assert cal.file is not None  # the config allows exactly one of the three
-    return load_calibration(cal.file)
+    return config.calibration.to_calibration()
 
 
 def _frame_row(r: FrameResult) -> dict[str, Any]:

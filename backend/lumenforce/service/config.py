@@ -25,6 +25,7 @@ from lumenforce.analysis.config import (
     SegmentationConfig,
     TrialConfigError,
     describe_validation_error,
+    read_toml,
 )
 
 ENV_PREFIX = "LUMENFORCE_"
@@ -205,14 +206,5 @@ def load_rig_config(path: Path | None, environ: dict[str, str] | None = None) ->
     """Read RIG.toml (None: all defaults, the digital twin) and validate it."""
     if path is None:
         return rig_config_from_dict({}, "<defaults>", environ=environ)
-    try:
-        text = path.read_bytes().decode("utf-8")
-    except OSError as exc:
-        raise RigConfigError(str(path), None, f"cannot read ({exc.strerror or exc})") from None
-    except UnicodeDecodeError:
-        raise RigConfigError(str(path), None, "not a UTF-8 text file") from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise RigConfigError(str(path), None, f"invalid TOML: {exc}") from None
-    return rig_config_from_dict(data, str(path), path.parent.resolve(), environ)
+    return rig_config_from_dict(read_toml(path, RigConfigError), str(path),
+                                path.parent.resolve(), environ)

@@ -35,10 +35,8 @@ from lumenforce.analysis.config import (
 )
 from lumenforce.analysis.pipeline import FrameAnalyzer
 from lumenforce.analysis.video import read_image_gray
-from lumenforce.core.calibration import Calibration
 from lumenforce.devices.protocols import Camera, DeviceStatus, ForceSensor, Robot
 from lumenforce.errors import LumenForceError
-from lumenforce.io.calibration_json import load_calibration
 from lumenforce.io.profile_csv import CsvFormatError, read_ei_profile_csv
 from lumenforce.service.auth import Role, Tokens
 from lumenforce.service.config import RigConfig, SafetyConfig
@@ -79,22 +77,12 @@ class AnalysisSettings:
     roadmap_unix_s: float
 
 
-def calibration_from(config: CalibrationConfig) -> Calibration:
-    """The Calibration of a [calibration] section (scale, homography or file)."""
-    if config.mm_per_px is not None:
-        return Calibration.from_scale(float(config.mm_per_px))
-    if config.homography is not None:
-        return Calibration.from_homography(np.asarray(config.homography, dtype=float))
-    assert config.file is not None  # the section allows exactly one of the three
-    return load_calibration(config.file)
-
-
 def build_analyzer(settings: AnalysisSettings) -> FrameAnalyzer:
     """A fresh FrameAnalyzer of these settings (raises for unusable ones)."""
     material = settings.guidewire.case_fields()
     if settings.model.elements is not None:
         material["elements"] = settings.model.elements
-    return FrameAnalyzer(settings.roadmap, calibration_from(settings.calibration),
+    return FrameAnalyzer(settings.roadmap, settings.calibration.to_calibration(),
                          np.asarray(settings.base_px, dtype=float), material,
                          settings.segmentation.params(), settings.model.contact)
 
@@ -344,7 +332,7 @@ class Runtime:
         cal = s.calibration
         return {"kind": cal.kind, "mm_per_px": cal.mm_per_px, "homography": cal.homography,
                 "file": str(cal.file) if cal.file else None,
-                "mm_per_px_nominal": calibration_from(cal).mm_per_px_nominal,
+                "mm_per_px_nominal": cal.to_calibration().mm_per_px_nominal,
                 "source": s.calibration_source}
 
     def set_calibration(self, data: dict[str, Any]) -> None:
