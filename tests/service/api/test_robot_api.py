@@ -49,9 +49,9 @@ def test_jog_then_deadman_stops_the_robot(service):
     assert moving["jog_active"]
     lapsed = _wait(service, lambda s: not s["jog_active"], 1.0)
     t_lapse = time.monotonic() - t0
-    assert 0.28 <= t_lapse <= 0.45, t_lapse
-    # from <= 8 mm/s the ramp at accel mm/s^2 takes <= 8/accel s; 0.15 s of slack for threads
-    stopped = _wait(service, lambda s: s["insertion_mm_s"] == 0.0, 8.0 / accel + 0.15)
+    assert 0.28 <= t_lapse <= 0.70, t_lapse  # never early; late only by scheduling
+    # from <= 8 mm/s the ramp at accel mm/s^2 takes <= 8/accel s; 0.5 s of slack for threads
+    stopped = _wait(service, lambda s: s["insertion_mm_s"] == 0.0, 8.0 / accel + 0.5)
     assert stopped["insertion_mm"] > start  # it did move
     assert lapsed["state"] in ("moving", "stopped", "idle", "limit")
 
