@@ -1,0 +1,150 @@
+// Alarms: a CF over the limit turns the `alarm` element on (red, flashing, saying which contact,
+// how much and since when) and beeps through WebAudio (mutable); a lost connection or a device
+// fault shows the connection banner, saying what and since when.
+
+import { clock, elapsed, newtons } from "./format.js";
+
+const FRAME_FRESH_MS = 1500;   // a frame older than this no longer proves an over-limit force
+
+class Beeper {
+  constructor() {
+    this.ctx = null;
+    this.muted = false;
+    this.timer = null;
+    // browsers allow audio only after a user gesture: create the context on the first one
+    const unlock = () => {
+      if (!this.ctx) {
+        const AC = window.AudioContext || window.webkitAudioContext;
+        if (AC) this.ctx = new AC();
+      }
+      if (this.ctx && this.ctx.state === "suspended") this.ctx.resume().catch(() => {});
+    };
+    for (const type of ["pointerdown", "keydown"]) window.addEventListener(type, unlock, { capture: true });
+  }
+
+  /** Beep while `on` (two short tones every 0.7 s). */
+  set(on) {
+    if (on && !this.timer) {
+      this._beep();
+      this.timer = setInterval(() => this._beep(), 700);
+    } else if (!on && this.timer) {
+      clearInterval(this.timer);
+      this.timer = null;
+    }
+  }
+
+  _beep() {
+    if (this.muted || !this.ctx || this.ctx.state !== "running") return;
+    const t0 = this.ctx.currentTime;
+    for (const [dt, hz] of [[0, 880], [0.18, 1175]]) {
+      const osc = this.ctx.createOscillator();
+      const gain = this.ctx.createGain();
+      osc.type = "square";
+      osc.frequency.value = hz;
+      gain.gain.setValueAtTime(0.0001, t0 + dt);
+      gain.gain.exponentialRampToValueAtTime(0.25, t0 + dt + 0.01);
+      gain.gain.exponentialRampToValueAtTime(0.0001, t0 + dt + 0.14);
+      osc.connect(gain).connect(this.ctx.destination);
+      osc.start(t0 + dt);
+      osc.stop(t0 + dt + 0.15);
+    }
+  }
+}
+
+export class Alarms {
+  constructor({ alarmEl, bannerEl, muteBtn, readoutEl }) {
+    this.alarmEl = alarmEl;
+    this.bannerEl = bannerEl;
+    this.muteBtn = muteBtn;
+    this.readoutEl = readoutEl;
+    this.beeper = new Beeper();
+    this.alarms = new Map();   // "kind:device" -> {kind, device, active, message, since_unix_s}
+    this.frame = null;
+    this.limit = null;
+    this.conn = null;          // LiveSocket status
+    this.loopDown = null;      // message when the service's loop reports not running
+    this.cfSince = null;
+    this.dirty = true;
+    muteBtn.addEventListener("click", () => this.setMuted(!this.beeper.muted));
+    try { this.setMuted(localStorage.getItem("lumenforce.muted") === "1"); } catch { this.setMuted(false); }
+    setInterval(() => { this.dirty = true; }, 1000);   // the "since" times
+  }
+
+  setMuted(muted) {
+    this.beeper.muted = muted;
+    this.muteBtn.setAttribute("aria-pressed", String(muted));
+    this.muteBtn.textContent = muted ? "Sound: muted" : "Sound: on";
+    try { localStorage.setItem("lumenforce.muted", muted ? "1" : "0"); } catch { /* not kept */ }
+  }
+
+  setLimit(limit) { this.limit = limit; this.dirty = true; }
+  setFrame(frame) { this.frame = frame; this.dirty = true; }
+  setConnection(status) { this.conn = status; this.dirty = true; }
+
+  /** An alarm message, or an alarm of GET /api/health's list. */
+  setAlarm(a) {
+    const key = `${a.kind}:${a.device || ""}`;
+    this.alarms.set(key, { ...a });
+    this.dirty = true;
+  }
+
+  setHealth(health) {
+    const running = health && health.loop ? health.loop.running !== false : true;
+    this.loopDown = running ? null : `the analysis loop is not running${health.loop.last_error ? `: ${health.loop.last_error}` : ""}`;
+    if (health && Array.isArray(health.alarms)) for (const a of health.alarms) this.setAlarm(a);
+    this.dirty = true;
+  }
+
+  /** Whether a CF over the limit is active now, and a text saying what. */
+  _cf() {
+    const f = this.frame;
+    const fresh = f && this.conn && this.conn.connected && performance.now() - f._arrived < FRAME_FRESH_MS;
+    const fromFrame = fresh && f.over_limit;
+    const msg = this.alarms.get("cf_limit:");
+    const fromAlarm = msg && msg.active && this.conn && this.conn.connected;
+    if (!fromFrame && !fromAlarm) { this.cfSince = null; return null; }
+    if (!this.cfSince) this.cfSince = msg && msg.active && msg.since_unix_s ? new Date(msg.since_unix_s * 1000) : new Date();
+    let what = msg && msg.active ? msg.message : "";
+    if (fresh && f.max_f_N != null) {
+      const top = (f.contacts || []).reduce((a, c) => (c.f_N != null && (!a || c.f_N > a.f_N) ? c : a), null);
+      what = `CONTACT FORCE ${newtons(f.max_f_N)} N OVER THE ${newtons(this.limit)} N LIMIT${top ? ` at contact #${top.id}` : ""}`;
+    }
+    return `⚠ ${what || "CONTACT FORCE OVER THE LIMIT"} — since ${clock(this.cfSince)}`;
+  }
+
+  render() {
+    if (!this.dirty) return;
+    this.dirty = false;
+    const cf = this._cf();
+    this.alarmEl.hidden = !cf;
+    if (cf && this.alarmEl.textContent !== cf) this.alarmEl.textContent = cf;
+    if (!cf && this.alarmEl.textContent) this.alarmEl.textContent = "";
+    this.readoutEl.classList.toggle("over", Boolean(cf));
+    this.beeper.set(Boolean(cf));
+
+    const lines = [];
+    let down = false;
+    const c = this.conn;
+    if (c && !c.connected) {
+      down = true;
+      const retry = c.retryAt ? ` · retrying ${Math.max(0, Math.round((c.retryAt - Date.now()) / 1000))} s (attempt ${c.attempt})` : "";
+      const what = c.state === "connecting" && !c.reason ? "Connecting to the live stream…" : `Live stream DOWN: ${c.reason || "no connection"}`;
+      lines.push(`${what} — since ${clock(c.since)} (${elapsed(c.since)})${retry}. Jogging from this page is stopped; the data shown is stale.`);
+    }
+    for (const a of this.alarms.values()) {
+      if (!a.active || a.kind === "cf_limit") continue;
+      const since = a.since_unix_s ? ` — since ${clock(a.since_unix_s)} (${elapsed(a.since_unix_s)})` : "";
+      const who = a.device ? `${a.device}: ` : "";
+      lines.push(`${a.kind === "device" ? "Device fault" : "Alarm"} — ${who}${a.message}${since}`);
+    }
+    if (this.loopDown) lines.push(`Service: ${this.loopDown}`);
+    this.bannerEl.hidden = lines.length === 0;
+    this.bannerEl.classList.toggle("down", down);
+    const html = lines.map((l) => `<div class="line">${escapeHtml(l)}</div>`).join("");
+    if (this._bannerHtml !== html) { this._bannerHtml = html; this.bannerEl.innerHTML = html; }
+  }
+}
+
+function escapeHtml(text) {
+  return text.replace(/[&<>"']/g, (ch) => ({ "&": "&amp;", "<": "&lt;", ">": "&gt;", '"': "&quot;", "'": "&#39;" }[ch]));
+}

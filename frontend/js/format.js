@@ -1,0 +1,46 @@
+// Number and time formatting shared by the components (units always shown by the caller).
+
+/** A force in N with enough digits for the sub-newton forces of a guidewire (null: "—"). */
+export function newtons(value) {
+  if (value == null || !Number.isFinite(value)) return "—";
+  const a = Math.abs(value);
+  if (a >= 10) return value.toFixed(1);
+  if (a >= 1) return value.toFixed(2);
+  if (a >= 0.01) return value.toFixed(3);
+  return value.toFixed(4);
+}
+
+/** A number with `digits` decimals, "—" for null/NaN. */
+export function fixed(value, digits = 1) {
+  if (value == null || !Number.isFinite(value)) return "—";
+  return value.toFixed(digits);
+}
+
+/** A wall-clock time (HH:MM:SS) of a unix time in seconds or a Date. */
+export function clock(when) {
+  const d = when instanceof Date ? when : new Date(when * 1000);
+  return d.toLocaleTimeString([], { hour: "2-digit", minute: "2-digit", second: "2-digit", hour12: false });
+}
+
+/** "for 4 s", "for 3 min 12 s" since a Date or unix seconds. */
+export function elapsed(since) {
+  const t0 = since instanceof Date ? since.getTime() : since * 1000;
+  let s = Math.max(0, Math.round((Date.now() - t0) / 1000));
+  if (s < 60) return `${s} s`;
+  const m = Math.floor(s / 60); s %= 60;
+  if (m < 60) return `${m} min ${s} s`;
+  return `${Math.floor(m / 60)} h ${m % 60} min`;
+}
+
+/** An ISO time from the API as a short local date+time. */
+export function isoShort(iso) {
+  if (!iso) return "—";
+  const d = new Date(iso);
+  if (Number.isNaN(d.getTime())) return iso;
+  return d.toLocaleString([], { month: "short", day: "2-digit", hour: "2-digit", minute: "2-digit", hour12: false });
+}
+
+/** Set an element's text only when it changed (avoids layout work at 30 FPS). */
+export function setText(el, text) {
+  if (el && el.textContent !== text) el.textContent = text;
+}

@@ -1,0 +1,191 @@
+// The dashboard's entry point: sign in, open the live socket, hand each message type to its
+// component, and draw everything on requestAnimationFrame (newest state wins; nothing queues).
+
+import { Alarms } from "./alarms.js";
+import { Api } from "./api.js";
+import { Charts } from "./charts.js";
+import { fixed, newtons, setText } from "./format.js";
+import { JogPad } from "./jogpad.js";
+import { LiveView } from "./liveview.js";
+import { RobotPanel } from "./robot.js";
+import { askForToken, checkToken, forgetToken, storeToken, storedToken, takeTokenFromUrl } from "./session.js";
+import { LiveSocket } from "./socket.js";
+import { recordPaint, stats } from "./stats.js";
+import { Trials } from "./trials.js";
+import { WallMap } from "./wallmap.js";
+
+const $ = (id) => document.getElementById(id);
+
+function toaster() {
+  const box = $("toast");
+  let timer = null;
+  return (text, bad = false) => {
+    box.textContent = text;
+    box.classList.toggle("bad", bad);
+    box.hidden = false;
+    clearTimeout(timer);
+    timer = setTimeout(() => { box.hidden = true; }, bad ? 6000 : 3500);
+  };
+}
+
+/** The big maximal-CF readout and its key values. */
+class Readout {
+  constructor() {
+    this.frame = null; this.ft = null; this.limit = null; this.dirty = true;
+  }
+  render() {
+    if (!this.dirty) return;
+    this.dirty = false;
+    const f = this.frame;
+    setText($("max-cf-value"), f ? newtons(f.max_f_N ?? (f.status === "ok" ? 0 : null)) : "—");
+    setText($("cf-limit"), this.limit != null ? `${newtons(this.limit)} N` : "—");
+    setText($("n-contacts"), f ? (f.status === "ok" ? String(f.contacts.length) : f.status.replace("_", " ")) : "—");
+    setText($("ft-f"), this.ft ? `${newtons(this.ft.f_N)} N` : "—");
+    const sum = f && f.sum_fx_N != null ? Math.hypot(f.sum_fx_N, f.sum_fy_N) : null;
+    setText($("sum-f"), sum != null ? `${newtons(sum)} N` : "—");
+    setText($("max-stress"), f && f.max_stress_MPa != null ? `${fixed(f.max_stress_MPa, 0)} MPa` : "—");
+    setText($("latency"), f && f.latency_ms != null ? `${fixed(f.latency_ms, 0)} ms` : "—");
+    // the bar spans 0 .. 1.25 x limit; the white mark is the limit
+    const frac = f && this.limit ? Math.min(1, (f.max_f_N || 0) / (1.25 * this.limit)) : 0;
+    $("max-cf-bar").style.width = `${(frac * 100).toFixed(1)}%`;
+  }
+}
+
+async function signIn() {
+  let token = takeTokenFromUrl() || storedToken();
+  // a sign-out leaves its reason in the hash
+  const why = window.location.hash.length > 1 ? decodeURIComponent(window.location.hash.slice(1)) : "";
+  if (why) window.history.replaceState(window.history.state, "", window.location.pathname + window.location.search);
+  if (token) {
+    const verdict = await checkToken(token);
+    if (verdict === "unauthorized") token = await askForToken("That token is not valid for this service; sign in again.");
+  } else {
+    token = await askForToken(why);
+  }
+  storeToken(token);
+  return token;
+}
+
+function start(token) {
+  $("signin").hidden = true;
+  $("app").hidden = false;
+  const toast = toaster();
+  let socket = null;
+  let jog = null;
+  const signOut = (message = "") => {
+    if (socket) socket.close();
+    if (jog) jog.releaseAll("signed out");
+    forgetToken();
+    window.location.replace(window.location.pathname + (message ? `#${encodeURIComponent(message)}` : ""));
+  };
+  const api = new Api(token, { onUnauthorized: () => signOut("the service no longer accepts this token") });
+
+  const live = new LiveView($("live-canvas"));
+  const wall = new WallMap($("wall-map"), $("wallmap-note"));
+  const charts = new Charts({ cf: $("cf-chart"), resultant: $("resultant-chart"), stress: $("stress-chart"), stressNote: $("stress-note") });
+  const alarms = new Alarms({ alarmEl: $("alarm"), bannerEl: $("connection-banner"), muteBtn: $("mute"), readoutEl: $("readout") });
+  const readout = new Readout();
+  jog = new JogPad(api, {
+    panel: $("jog-panel"),
+    buttons: { insert: $("jog-insert"), retract: $("jog-retract"), cw: $("jog-rotate-cw"), ccw: $("jog-rotate-ccw") },
+    speedIns: $("speed-insertion"), speedRot: $("speed-rotation"),
+    speedInsOut: $("speed-insertion-out"), speedRotOut: $("speed-rotation-out"),
+    cmdEl: $("jog-cmd"), noteEl: $("jog-note"), gamepadEl: $("gamepad-state"), errorEl: $("jog-error"),
+  });
+  const robot = new RobotPanel(api, {
+    estop: $("estop"), reset: $("estop-reset"), insertion: $("robot-insertion"), rotation: $("robot-rotation"),
+    insertionV: $("robot-insertion-v"), rotationV: $("robot-rotation-v"), state: $("robot-state"),
+    flagJog: $("flag-jog"), flagBlocked: $("flag-blocked"), flagEstop: $("flag-estop"), message: $("robot-message"),
+  }, { onEstop: () => jog.releaseAll("e-stop"), toast });
+  const trials = new Trials(api, {
+    form: $("trial-form"), target: $("trial-target"), guidewire: $("trial-guidewire"), operator: $("trial-operator"),
+    notes: $("trial-notes"), create: $("trial-create"), list: $("trial-list"), refresh: $("trials-refresh"),
+    note: $("trials-note"), error: $("trial-error"), report: $("report-by-target"),
+    reportRefresh: $("report-refresh"), reportNote: $("report-note"),
+  }, toast);
+
+  $("signout").addEventListener("click", () => signOut());
+  $("live-fit").addEventListener("click", () => live.fit());
+  $("wallmap-clear").addEventListener("click", () => wall.clear());
+
+  const setLimit = (limit) => {
+    if (limit == null || limit === readout.limit) return;
+    live.setLimit(limit); charts.setLimit(limit); alarms.setLimit(limit);
+    wall.limit = limit; readout.limit = limit; readout.dirty = true;
+  };
+  const setRole = (role) => {
+    stats.role = role;
+    setText($("role"), role || "…");
+    jog.setRole(role); robot.setRole(role); trials.setRole(role);
+  };
+
+  // seed what the socket only sends on change: the alarms and the CF limit
+  const pollHealth = async () => {
+    try { alarms.setHealth(await api.get("/api/health")); } catch { /* the banner shows the socket's state */ }
+  };
+  let lastSafetyPoll = 0;
+  const pollSafety = async () => {
+    try { setLimit((await api.get("/api/config/safety")).cf_limit_N); } catch { /* keep the hello's */ }
+  };
+
+  socket = new LiveSocket(token);
+  socket.onAuthFailed = (reason) => signOut(`the live stream refused the token: ${reason}`);
+  socket.onStatus((status) => {
+    stats.connected = status.connected;
+    const conn = $("conn-state");
+    conn.classList.toggle("up", status.connected);
+    conn.classList.toggle("down", status.state === "down");
+    setText($("conn-text"), status.connected ? "live" : status.state === "down" ? "offline" : "connecting…");
+    live.setConnected(status.connected); wall.setConnected(status.connected);
+    jog.setConnected(status.connected);
+    alarms.setConnection(status);
+    if (status.connected) pollHealth();
+  });
+  socket.on("hello", (m) => {
+    setRole(m.role);
+    live.setHello(m); wall.setHello(m);
+    readout.limit = null; setLimit(m.cf_limit_N);
+  });
+  socket.on("frame", (m) => {
+    stats.lastFrame = m;
+    // a frame that disagrees with the limit we know: the limit was changed (PUT /config/safety)
+    if (m.max_f_N != null && readout.limit != null && (m.max_f_N > readout.limit) !== m.over_limit
+        && performance.now() - lastSafetyPoll > 1000) { lastSafetyPoll = performance.now(); pollSafety(); }
+    live.setFrame(m); charts.addFrame(m); alarms.setFrame(m);
+    readout.frame = m; readout.dirty = true;
+    const rec = m.recording_trial;
+    $("rec-state").hidden = rec == null;
+    if (rec != null) setText($("rec-trial"), String(rec));
+    trials.setRecording(rec ?? null);
+  });
+  socket.on("ft", (m) => { charts.addFt(m); readout.ft = m; readout.dirty = true; });
+  socket.on("robot", (m) => { robot.setRobot(m); jog.setEstop(m.estop); });
+  socket.on("image", (m) => live.setImage(m));
+  socket.on("cf_map", (m) => wall.setMap(m));
+  socket.on("alarm", (m) => { alarms.setAlarm(m); if (m.kind === "cf_limit") pollSafety(); });
+  socket.on("health", (m) => alarms.setHealth(m));
+  socket.connect();
+
+  setInterval(pollSafety, 10_000);
+  setInterval(() => { if (!document.hidden) pollHealth(); }, 5000);
+  trials.loadDefaults();
+  trials.refresh();
+
+  // one render loop: each component draws its newest state if it changed
+  const frame = () => {
+    const painted = live.render();
+    if (painted) recordPaint(painted, painted._arrived);
+    wall.render();
+    readout.render();
+    robot.render();
+    alarms.render();
+    charts.render();
+    requestAnimationFrame(frame);
+  };
+  requestAnimationFrame(frame);
+}
+
+signIn().then(start).catch((exc) => {
+  console.error("lumenforce: the dashboard failed to start", exc);
+  document.body.textContent = `The dashboard failed to start: ${exc.message}`;
+});

@@ -1,0 +1,263 @@
+// The trial manager: create (target, guidewire, operator, notes), the list with status and the
+// summary metrics, start / stop (operator), CSV downloads (researcher; fetched with the bearer
+// header and saved through a Blob URL), and the report by target artery in the form of the
+// paper's Table I (researcher). Rows are updated in place, so buttons never vanish under a click.
+
+import { fixed, isoShort, newtons, setText } from "./format.js";
+
+const CSV_TABLES = ["contacts", "frames", "resultant", "robot"];
+const REFRESH_MS = 3000;
+const REPORT_COLUMNS = [
+  ["max_cf_N", "max CF (N)", newtons], ["mean_cf_N", "mean CF (N)", newtons],
+  ["cf_time_integral_Ns", "CF∫ (N·s)", newtons], ["resultant_max_N", "F/T max (N)", newtons],
+  ["resultant_mean_N", "F/T mean (N)", newtons], ["resultant_integral_Ns", "F/T∫ (N·s)", newtons],
+  ["duration_s", "duration (s)", (v) => fixed(v, 1)], ["max_length_mm", "max length (mm)", (v) => fixed(v, 1)],
+  ["mean_deflection_mm", "deflection (mm)", (v) => fixed(v, 2)], ["shape_rmse_mm", "shape RMSE (mm)", (v) => fixed(v, 3)],
+  ["consistency_mean_N", "|Σ−F/T| mean (N)", newtons],
+];
+const TARGET_ORDER = ["RCCA", "RSA", "LCCA", "LSA", "other"];
+
+function el(tag, attrs = {}, text) {
+  const e = document.createElement(tag);
+  for (const [k, v] of Object.entries(attrs)) {
+    if (k === "class") e.className = v;
+    else if (k === "dataset") Object.assign(e.dataset, v);
+    else e.setAttribute(k, v);
+  }
+  if (text != null) e.textContent = text;
+  return e;
+}
+
+export class Trials {
+  constructor(api, els, toast) {
+    this.api = api;
+    this.els = els;
+    this.toast = toast;
+    this.role = null;
+    this.rows = new Map();        // id -> {tr, cells, buttons}
+    this.summaries = new Map();   // id -> summary (final for stopped/interrupted trials)
+    this.trials = [];
+    this.busy = false;
+    this.recording = null;
+    els.form.addEventListener("submit", (e) => { e.preventDefault(); this.create(); });
+    els.refresh.addEventListener("click", () => this.refresh());
+    els.reportRefresh.addEventListener("click", () => this.refreshReport());
+    try { els.operator.value = localStorage.getItem("lumenforce.operator") || ""; } catch { /* none kept */ }
+    setInterval(() => { if (!document.hidden) this.refresh(); }, REFRESH_MS);
+  }
+
+  setRole(role) {
+    this.role = role;
+    const operator = role === "operator";
+    for (const input of [this.els.target, this.els.guidewire, this.els.operator, this.els.notes, this.els.create]) input.disabled = !operator;
+    setText(this.els.note, operator ? "" : `the ${role} role can view; the operator creates and runs trials`);
+    for (const row of this.rows.values()) this._updateRow(row, row.trial);
+    this.refreshReport();
+  }
+
+  async loadDefaults() {
+    try {
+      const gw = await this.api.get("/api/config/guidewire");
+      if (!this.els.guidewire.value) this.els.guidewire.value = gw.profile;
+    } catch { /* leave empty */ }
+  }
+
+  /** The recording trial changed (frame.recording_trial): refresh at once. */
+  setRecording(id) {
+    if (id === this.recording) return;
+    this.recording = id;
+    this.refresh();
+  }
+
+  async create() {
+    const body = { target: this.els.target.value, guidewire: this.els.guidewire.value.trim(),
+      operator: this.els.operator.value.trim(), notes: this.els.notes.value };
+    this._error("");
+    try {
+      const trial = await this.api.post("/api/trials", body);
+      try { localStorage.setItem("lumenforce.operator", body.operator); } catch { /* not kept */ }
+      this.els.notes.value = "";
+      this.toast(`Trial ${trial.id} created (${trial.target}).`);
+      await this.refresh();
+    } catch (exc) {
+      this._error(`Could not create the trial: ${exc.message}`);
+    }
+  }
+
+  async action(id, what) {
+    this._error("");
+    try {
+      await this.api.post(`/api/trials/${id}/${what}`);
+      this.toast(what === "start" ? `Trial ${id} recording; the wall force map starts afresh.` : `Trial ${id} stopped.`);
+    } catch (exc) {
+      this._error(`Could not ${what} trial ${id}: ${exc.message}`);
+    }
+    this.summaries.delete(id);
+    await this.refresh();
+    if (what === "stop") this.refreshReport();
+  }
+
+  async download(id, table) {
+    try {
+      const bytes = await this.api.download(`/api/trials/${id}/${table}.csv`, `trial-${id}-${table}.csv`);
+      this.toast(`trial-${id}-${table}.csv saved (${(bytes / 1024).toFixed(1)} kB).`);
+    } catch (exc) {
+      this.toast(`Download failed: ${exc.message}`, true);
+    }
+  }
+
+  async refresh() {
+    if (this.busy) return;
+    this.busy = true;
+    try {
+      const trials = await this.api.get("/api/trials");
+      trials.sort((a, b) => b.id - a.id);
+      this.trials = trials;
+      const want = trials.filter((t) => t.status !== "created"
+        && (!this.summaries.has(t.id) || t.status === "recording")).slice(0, 40);
+      await Promise.all(want.map(async (t) => {
+        try { this.summaries.set(t.id, await this.api.get(`/api/trials/${t.id}/summary`)); } catch { /* shown as — */ }
+      }));
+      this._renderList();
+    } catch (exc) {
+      setText(this.els.note, `trial list unavailable: ${exc.message}`);
+    } finally {
+      this.busy = false;
+    }
+  }
+
+  _renderList() {
+    const body = this.els.list;
+    const seen = new Set();
+    let before = null;
+    for (let i = this.trials.length - 1; i >= 0; i--) {   // oldest last in the table
+      const t = this.trials[i];
+      seen.add(t.id);
+      let row = this.rows.get(t.id);
+      if (!row) { row = this._makeRow(t); this.rows.set(t.id, row); }
+      this._updateRow(row, t);
+      if (row.tr.nextSibling !== before || row.tr.parentNode !== body) body.insertBefore(row.tr, before);
+      before = row.tr;
+    }
+    for (const [id, row] of this.rows) if (!seen.has(id)) { row.tr.remove(); this.rows.delete(id); }
+    let empty = body.querySelector("tr.empty-row");
+    if (!this.trials.length && !empty) {
+      empty = el("tr", { class: "empty-row" });
+      empty.append(el("td", { class: "empty", colspan: "13" }, "No trials yet. Create one above, then start it to record."));
+      body.append(empty);
+    } else if (this.trials.length && empty) empty.remove();
+  }
+
+  _makeRow(t) {
+    const tr = el("tr", { "data-testid": "trial-row", "data-trial-id": String(t.id) });
+    const cells = {};
+    for (const key of ["id", "target", "who", "status", "frames", "duration", "maxcf", "meancf", "cfint", "ftmax", "consistency"]) {
+      const td = el("td", ["frames", "duration", "maxcf", "meancf", "cfint", "ftmax", "consistency"].includes(key) ? { class: "num" } : {});
+      tr.append(td);
+      cells[key] = td;
+    }
+    cells.status.append(el("span", { class: "status" }));
+    cells.who.append(el("div"), el("div", { class: "sub" }));
+    const actions = el("td", { class: "actions" });
+    const start = el("button", { type: "button", class: "btn small", "data-testid": "trial-start" }, "Start");
+    const stop = el("button", { type: "button", class: "btn small", "data-testid": "trial-stop" }, "Stop");
+    start.addEventListener("click", () => this.action(t.id, "start"));
+    stop.addEventListener("click", () => this.action(t.id, "stop"));
+    const csv = el("div", { class: "csv" });
+    actions.append(start, stop, csv);
+    const links = [];
+    for (const table of CSV_TABLES) {
+      const a = el("a", { href: `/api/trials/${t.id}/${table}.csv`, download: `trial-${t.id}-${table}.csv`,
+        "data-testid": `trial-csv-${table}` }, table);
+      a.addEventListener("click", (e) => { e.preventDefault(); this.download(t.id, table); });
+      csv.append(a);
+      links.push(a);
+    }
+    tr.append(actions);
+    return { tr, cells, start, stop, links, trial: t };
+  }
+
+  _updateRow(row, t) {
+    row.trial = t;
+    const s = this.summaries.get(t.id) || {};
+    const c = row.cells;
+    setText(c.id, String(t.id));
+    setText(c.target, t.target);
+    setText(c.who.firstChild, `${t.guidewire} · ${t.operator}`);
+    setText(c.who.lastChild, isoShort(t.created_at));
+    const badge = c.status.firstChild;
+    setText(badge, t.status);
+    badge.className = `status ${t.status}`;
+    setText(c.frames, String(t.frames));
+    setText(c.duration, fixed(s.duration_s, 1));
+    setText(c.maxcf, newtons(s.max_cf_N));
+    setText(c.meancf, newtons(s.mean_cf_N));
+    setText(c.cfint, newtons(s.cf_time_integral_Ns));
+    setText(c.ftmax, newtons(s.resultant_max_N));
+    setText(c.consistency, newtons(s.consistency_mean_N));
+    row.tr.classList.toggle("recording", t.status === "recording");
+    if (t.notes) row.tr.title = `notes: ${t.notes}`;
+    const operator = this.role === "operator";
+    row.start.disabled = !operator || t.status !== "created";
+    row.stop.disabled = !operator || t.status !== "recording";
+    const researcher = this.role === "researcher";
+    for (const a of row.links) {
+      a.setAttribute("aria-disabled", String(!researcher));
+      a.title = researcher ? `download ${a.textContent}.csv` : "downloads need the researcher token";
+    }
+  }
+
+  async refreshReport() {
+    const table = this.els.report;
+    if (this.role !== "researcher") {
+      table.innerHTML = "";
+      const tr = el("tr");
+      tr.append(el("td", { class: "empty" }, this.role ? `The report by target needs the researcher token (signed in as ${this.role}).` : "…"));
+      table.append(tr);
+      return;
+    }
+    let reports;
+    try {
+      reports = await this.api.get("/api/reports/by-target");
+    } catch (exc) {
+      setText(this.els.reportNote, `report unavailable: ${exc.message}`);
+      return;
+    }
+    setText(this.els.reportNote, "mean ± STD over the stopped or interrupted trials of each target (Table I)");
+    reports.sort((a, b) => TARGET_ORDER.indexOf(a.target) - TARGET_ORDER.indexOf(b.target));
+    table.innerHTML = "";
+    const head = el("thead");
+    const hr = el("tr");
+    hr.append(el("th", { class: "target" }, "target"), el("th", { class: "num" }, "trials"));
+    for (const [, label] of REPORT_COLUMNS) hr.append(el("th", { class: "num" }, label));
+    head.append(hr);
+    const body = el("tbody");
+    for (const r of reports) {
+      const tr = el("tr", { "data-target": r.target });
+      tr.append(el("td", { class: "target" }, r.target), el("td", { class: "num", title: `trials ${r.trial_ids.join(", ")}` }, String(r.n_trials)));
+      for (const [key, , fmt] of REPORT_COLUMNS) {
+        const m = (r.metrics || {})[key];
+        const td = el("td", { class: "num" });
+        if (!m || m.mean == null) td.textContent = "—";
+        else {
+          td.append(document.createTextNode(fmt(m.mean)));
+          td.append(el("span", { class: "sd" }, ` ± ${m.std == null ? "—" : fmt(m.std)}`));
+          if (m.n !== r.n_trials) td.append(el("span", { class: "n" }, ` (n=${m.n})`));
+        }
+        tr.append(td);
+      }
+      body.append(tr);
+    }
+    if (!reports.length) {
+      const tr = el("tr");
+      tr.append(el("td", { class: "empty", colspan: String(REPORT_COLUMNS.length + 2) }, "No stopped trials yet."));
+      body.append(tr);
+    }
+    table.append(head, body);
+  }
+
+  _error(text) {
+    this.els.error.hidden = !text;
+    this.els.error.textContent = text;
+  }
+}
