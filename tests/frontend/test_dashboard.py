@@ -1,0 +1,425 @@
+"""The dashboard in a real (headless) Chromium against `lumenforce serve` on the twin.
+
+The tests share one service and its simulated robot, so they run in file order and each one
+brings the robot where it needs it (tests/frontend/conftest.py).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import re
+import shutil
+import time
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from .conftest import REPO, TOKENS, Service, Session, summary, wait_signed_in
+
+pytestmark = pytest.mark.browser
+
+JOG_CONTROLS = ("jog-insert", "jog-retract", "jog-rotate-cw", "jog-rotate-ccw")
+CONTACT_HEADER = ["frame", "t_s", "contact_id", "s_mm", "x_mm", "y_mm", "fx_N", "fy_N", "f_N",
+                  "fn_N", "ft_N"]
+DEADMAN_S = 0.3
+INSERTION_ACCEL_MM_S2 = 50.0  # the simulated robot's ramp (RobotLimits)
+NUMBER = re.compile(r"[-+]?\d+(?:\.\d+)?")
+
+# A small copy of the live canvas (drawImage works for 2d and WebGL canvases), as bytes,
+# plus how many distinct colours it has: enough to tell "drawn" and "changed".
+CANVAS_SAMPLE_JS = """(canvas) => {
+  const w = 200, h = Math.max(1, Math.round(200 * canvas.height / Math.max(1, canvas.width)));
+  const c = document.createElement('canvas'); c.width = w; c.height = h;
+  const g = c.getContext('2d'); g.drawImage(canvas, 0, 0, w, h);
+  const d = g.getImageData(0, 0, w, h).data;
+  const colours = new Set(); let hash = 0;
+  for (let i = 0; i < d.length; i += 4) {
+    const v = (d[i] << 16) | (d[i + 1] << 8) | d[i + 2];
+    colours.add(v); hash = (Math.imul(hash, 31) + v + d[i + 3]) | 0;
+  }
+  return {width: canvas.width, height: canvas.height, colours: colours.size, hash,
+          pixels: Array.from(d)};
+}"""
+
+
+def by_id(page: Any, name: str) -> Any:
+    return page.get_by_test_id(name)
+
+
+def number_in(text: str) -> float:
+    match = NUMBER.search(text.replace("\u2212", "-"))
+    assert match, f"no number in {text!r}"
+    return float(match.group())
+
+
+def insertion_text(page: Any) -> float:
+    return number_in(by_id(page, "robot-insertion").inner_text())
+
+
+def wait_painted(page: Any, frames: int, timeout_ms: float = 20_000) -> None:
+    """Until the page has painted `frames` more frames."""
+    start = page.evaluate("window.lumenforce.framesPainted")
+    page.wait_for_function(f"() => window.lumenforce.framesPainted >= {start + frames}",
+                           timeout=timeout_ms)
+
+
+def focus_body(page: Any) -> None:
+    page.evaluate("() => { if (document.activeElement) document.activeElement.blur();"
+                  " window.focus(); }")
+
+
+def hold_and_watch(service: Service, release: Any, hold_s: float = 1.5) -> dict[str, float]:
+    """While a control is held (pressed by the caller), sample the robot; then `release()` and
+    time how long until its insertion velocity is back to ~0."""
+    start = service.robot()
+    peak = 0.0
+    end = time.monotonic() + hold_s
+    while time.monotonic() < end:
+        peak = max(peak, service.robot()["insertion_mm_s"])
+        time.sleep(0.05)
+    release()
+    released = time.monotonic()
+    while True:
+        state = service.robot()
+        if abs(state["insertion_mm_s"]) < 0.05:
+            stopped_s = time.monotonic() - released
+            break
+        if time.monotonic() - released > 5.0:
+            pytest.fail(f"the robot still moves 5 s after the release: {state}")
+        time.sleep(0.02)
+    rest = service.settle_robot()
+    return {"start_mm": start["insertion_mm"], "end_mm": rest["insertion_mm"],
+            "peak_mm_s": peak, "stopped_s": stopped_s}
+
+
+def assert_stops_in_deadman(watch: dict[str, float]) -> None:
+    # released: no renewal -> the deadman lapses (<= 0.3 s) and the robot ramps down at its
+    # acceleration limit; 0.25 s for the 20 Hz telemetry and the polling
+    bound = DEADMAN_S + watch["peak_mm_s"] / INSERTION_ACCEL_MM_S2 + 0.25
+    assert watch["stopped_s"] <= bound, watch
+
+
+def test_page_loads_signs_in_from_the_url_and_removes_the_token(dashboard, artifacts):
+    session: Session = dashboard("operator")
+    page = session.page
+    assert "token=" not in page.url, page.url
+    assert "token=" not in page.evaluate("location.href")
+    assert "operator" in by_id(page, "role").inner_text().lower()
+    for name in ("live-canvas", "wall-map", "cf-chart", "estop", *JOG_CONTROLS):
+        assert by_id(page, name).is_visible(), name
+    wait_painted(page, 30)
+    page.wait_for_timeout(1000)  # late errors (charts, images, the first messages)
+    page.screenshot(path=str(artifacts / "dashboard-operator.png"))
+    assert session.console.errors == []
+
+
+def test_the_sign_in_form_takes_a_token(dashboard, artifacts):
+    session: Session = dashboard(None)
+    page = session.page
+    by_id(page, "signin-token").fill(TOKENS["viewer"])
+    page.screenshot(path=str(artifacts / "signin.png"))
+    by_id(page, "signin-submit").click()
+    wait_signed_in(page, "viewer")
+    assert "viewer" in by_id(page, "role").inner_text().lower()
+    assert session.console.errors == []
+
+
+def test_the_live_canvas_draws_and_changes(dashboard, service, artifacts):
+    service.insertion_between(90.0, 200.0)  # a wire with contacts in the view
+    page = dashboard("viewer").page
+    canvas = by_id(page, "live-canvas")
+    wait_painted(page, 10)
+    first = canvas.evaluate(CANVAS_SAMPLE_JS)
+    assert first["width"] > 0 and first["height"] > 0
+    assert first["colours"] > 20, "the live canvas looks blank"
+    service.jog_for(1.0, 15.0, 90.0)  # the wire moves: the drawing must follow
+    wait_painted(page, 10)
+    second = canvas.evaluate(CANVAS_SAMPLE_JS)
+    changed = sum(a != b for a, b in zip(first["pixels"], second["pixels"], strict=True))
+    assert second["hash"] != first["hash"] and changed > 50, changed
+    canvas.screenshot(path=str(artifacts / "live-canvas.png"))
+
+
+def test_holding_the_insert_button_moves_the_robot_and_release_stops_it(dashboard, service):
+    service.insertion_between(20.0, 150.0)
+    page = dashboard("operator").page
+    before_text = insertion_text(page)
+    box = by_id(page, "jog-insert").bounding_box()
+    assert box is not None
+    page.mouse.move(box["x"] + box["width"] / 2, box["y"] + box["height"] / 2)
+    page.mouse.down()
+    watch = hold_and_watch(service, page.mouse.up)
+    print(f"jog: {watch}")
+    assert watch["end_mm"] > watch["start_mm"] + 2.0, watch
+    assert watch["peak_mm_s"] > 1.0, watch
+    assert_stops_in_deadman(watch)
+    page.wait_for_function(  # the telemetry on the page rises too
+        f"() => parseFloat(document.querySelector('[data-testid=robot-insertion]')"
+        f".textContent.replace('\u2212', '-')) > {before_text + 1.0}", timeout=5_000)
+    assert insertion_text(page) == pytest.approx(watch["end_mm"], abs=1.0)
+
+
+def test_holding_arrow_up_moves_the_robot_and_release_stops_it(dashboard, service):
+    service.insertion_between(20.0, 150.0)
+    page = dashboard("operator").page
+    focus_body(page)
+    before_text = insertion_text(page)
+    page.keyboard.down("ArrowUp")
+    watch = hold_and_watch(service, lambda: page.keyboard.up("ArrowUp"))
+    print(f"jog: {watch}")
+    assert watch["end_mm"] > watch["start_mm"] + 2.0, watch
+    assert_stops_in_deadman(watch)
+    page.wait_for_function(
+        f"() => parseFloat(document.querySelector('[data-testid=robot-insertion]')"
+        f".textContent.replace('\u2212', '-')) > {before_text + 1.0}", timeout=5_000)
+
+
+def test_a_held_jog_lapses_when_the_page_loses_focus(dashboard, service):
+    """ArrowUp stays down, but another tab comes to the front: the jog must stop.
+
+    Playwright emulates focus (every page believes it has it); turned off over CDP, the
+    browser sends the page a real blur when the other tab is brought to the front."""
+    service.insertion_between(20.0, 150.0)
+    session: Session = dashboard("operator")
+    page = session.page
+    cdp = session.context.new_cdp_session(page)
+    cdp.send("Emulation.setFocusEmulationEnabled", {"enabled": False})
+    other = session.context.new_page()  # opening a tab takes the focus: open it first
+    page.bring_to_front()
+    focus_body(page)
+    page.wait_for_function("() => document.hasFocus()", timeout=5_000)
+    page.keyboard.down("ArrowUp")
+    try:
+        watch = hold_and_watch(service, other.bring_to_front, hold_s=1.0)
+    finally:
+        page.keyboard.up("ArrowUp")
+    assert watch["peak_mm_s"] > 1.0, watch
+    assert_stops_in_deadman(watch)
+    page.wait_for_timeout(500)
+    assert abs(service.robot()["insertion_mm_s"]) < 0.05
+
+
+def test_arrow_down_retracts_and_left_right_rotate(dashboard, service):
+    service.insertion_between(40.0, 150.0)
+    page = dashboard("operator").page
+    focus_body(page)
+    start = service.robot()
+    page.keyboard.down("ArrowDown")
+    page.wait_for_timeout(800)
+    page.keyboard.up("ArrowDown")
+    retracted = service.settle_robot()
+    assert retracted["insertion_mm"] < start["insertion_mm"] - 1.0, (start, retracted)
+    page.keyboard.down("ArrowRight")
+    page.wait_for_timeout(800)
+    page.keyboard.up("ArrowRight")
+    cw = service.settle_robot()
+    page.keyboard.down("ArrowLeft")
+    page.wait_for_timeout(800)
+    page.keyboard.up("ArrowLeft")
+    ccw = service.settle_robot()
+    assert abs(cw["rotation_deg"] - retracted["rotation_deg"]) > 5.0, (retracted, cw)
+    assert (cw["rotation_deg"] - retracted["rotation_deg"]) * (
+        ccw["rotation_deg"] - cw["rotation_deg"]) < 0, (retracted, cw, ccw)
+
+
+def test_a_viewer_cannot_jog(dashboard, service, artifacts):
+    service.insertion_between(20.0, 150.0)
+    session: Session = dashboard("viewer")
+    page = session.page
+    jog_requests: list[str] = []
+    page.on("request", lambda r: jog_requests.append(r.url) if "/api/robot/jog" in r.url
+            else None)
+    for name in JOG_CONTROLS:
+        assert by_id(page, name).is_disabled(), f"{name} is enabled for a viewer"
+    assert by_id(page, "estop").is_visible()
+    page.screenshot(path=str(artifacts / "dashboard-viewer.png"))
+    start = service.robot()
+    box = by_id(page, "jog-insert").bounding_box()
+    assert box is not None
+    page.mouse.move(box["x"] + box["width"] / 2, box["y"] + box["height"] / 2)
+    page.mouse.down()
+    page.wait_for_timeout(1000)
+    page.mouse.up()
+    focus_body(page)
+    page.keyboard.down("ArrowUp")
+    page.wait_for_timeout(1000)
+    page.keyboard.up("ArrowUp")
+    end = service.robot()
+    assert end["insertion_mm"] == pytest.approx(start["insertion_mm"], abs=0.01), (start, end)
+    assert not end["jog_active"]
+    assert jog_requests == [], "the viewer's page sent jog requests"
+
+
+def _trial_row(page: Any, trial_id: int) -> Any:
+    return page.locator(f'[data-testid="trial-row"][data-trial-id="{trial_id}"]')
+
+
+def test_a_trial_is_created_started_stopped_and_its_csv_downloaded(dashboard, service,
+                                                                   artifacts, tmp_path):
+    service.insertion_between(90.0, 200.0)  # contacts in every frame
+    page = dashboard("operator").page
+    before = {t["id"] for t in service.api("viewer").get("/api/trials").json()}
+    by_id(page, "trial-target").select_option("RCCA")
+    by_id(page, "trial-guidewire").fill("stiff-035")
+    by_id(page, "trial-operator").fill("F2 browser test")
+    by_id(page, "trial-create").click()
+    deadline = time.monotonic() + 10.0
+    new: list[dict[str, Any]] = []
+    while not new and time.monotonic() < deadline:
+        new = [t for t in service.api("viewer").get("/api/trials").json()
+               if t["id"] not in before]
+        time.sleep(0.1)
+    assert len(new) == 1, new
+    trial = new[0]
+    assert trial["target"] == "RCCA" and trial["operator"] == "F2 browser test"
+    assert trial["status"] == "created"
+    row = _trial_row(page, trial["id"])
+    row.wait_for(timeout=10_000)
+    row.get_by_test_id("trial-start").click()
+    _wait_status(service, trial["id"], "recording")
+    service.jog_for(2.0, 0.0, 90.0)  # turn the tip while recording: contacts change
+    page.screenshot(path=str(artifacts / "dashboard-recording.png"))
+    row.get_by_test_id("trial-stop").click()
+    stopped = _wait_status(service, trial["id"], "stopped")
+    assert stopped["frames"] > 10, stopped
+    by_id(page, "trial-list").screenshot(path=str(artifacts / "trial-list.png"))
+
+    researcher = dashboard("researcher")
+    rpage = researcher.page
+    link = _trial_row(rpage, trial["id"]).get_by_test_id("trial-csv-contacts")
+    link.wait_for(timeout=10_000)
+    with rpage.expect_download(timeout=20_000) as info:
+        link.click()
+    download = info.value
+    path = tmp_path / "contacts.csv"
+    download.save_as(path)
+    assert download.failure() is None
+    rows = list(csv.reader(io.StringIO(path.read_text())))
+    assert rows[0] == CONTACT_HEADER
+    assert len(rows) > 10, "no contacts recorded"
+    assert {int(r[0]) for r in rows[1:]} and all(len(r) == len(CONTACT_HEADER)
+                                                  for r in rows[1:])
+    assert researcher.console.errors == []
+
+
+def _wait_status(service: Service, trial_id: int, status: str) -> dict[str, Any]:
+    deadline = time.monotonic() + 10.0
+    while True:
+        info = service.api("viewer").get(f"/api/trials/{trial_id}").json()
+        if info["status"] == status:
+            return info
+        if time.monotonic() > deadline:
+            pytest.fail(f"trial {trial_id} is {info['status']!r}, expected {status!r}")
+        time.sleep(0.1)
+
+
+def test_frame_to_paint_delay(dashboard, service, frame_to_paint):
+    service.insertion_between(90.0, 200.0)
+    page = dashboard("viewer").page
+    wait_painted(page, 10)
+    painted0, frame0, t0 = page.evaluate(
+        "[window.lumenforce.framesPainted, window.lumenforce.lastFrame.frame,"
+        " performance.now()]")
+    wait_painted(page, 150, timeout_ms=30_000)
+    hook = page.evaluate("""() => {const l = window.lumenforce;
+      return {painted: l.framesPainted, frame: l.lastFrame.frame, t: performance.now(),
+              paint: Array.from(l.frameToPaintMs), server: Array.from(l.serverLatencyMs || [])}}""")
+    elapsed_s = (hook["t"] - t0) / 1000.0
+    paint = [float(x) for x in hook["paint"] if x is not None][-150:]
+    assert len(paint) >= 100, len(paint)
+    frame_to_paint.update({
+        "frame_to_paint": summary(paint),
+        "server_latency": summary([float(x) for x in hook["server"][-150:]])
+        if hook["server"] else None,
+        "painted_fps": round((hook["painted"] - painted0) / elapsed_s, 2),
+        "frame_messages_fps": round((hook["frame"] - frame0) / elapsed_s, 2),
+        "camera_fps": service.api("viewer").get("/api/health").json()["loop"]["camera_fps"],
+    })
+    print(f"frame-to-paint: {frame_to_paint}")
+    assert frame_to_paint["frame_to_paint"]["median_ms"] < 50.0, frame_to_paint
+    # newest data wins: frames may be skipped, but most of them are painted
+    assert frame_to_paint["painted_fps"] > 0.5 * frame_to_paint["frame_messages_fps"], \
+        frame_to_paint
+
+
+def test_an_over_limit_force_shows_the_alarm(dashboard, service, artifacts):
+    service.insertion_between(90.0, 200.0)
+    page = dashboard("operator").page
+    alarm = by_id(page, "alarm")
+    assert alarm.count() == 0 or not alarm.is_visible(), "an alarm before any limit"
+    try:
+        service.set_safety(0.0001, stop_on_limit=False)
+        service.jog_for(1.0, 10.0)  # push the wire in: its contacts exceed the tiny limit
+        page.wait_for_function(
+            "() => window.lumenforce.lastFrame && window.lumenforce.lastFrame.contacts.length"
+            " > 0", timeout=10_000)
+        alarm.wait_for(state="visible", timeout=10_000)
+        text = alarm.inner_text()
+        assert re.search(r"limit|CF|force", text, re.IGNORECASE), text
+        page.screenshot(path=str(artifacts / "alarm.png"))
+        # it names the limit in force, not the one the page knew before the change
+        page.wait_for_function(
+            "() => document.querySelector('[data-testid=alarm]').textContent"
+            ".includes('0.0001')", timeout=5_000)
+    finally:
+        service.set_safety(5.0, stop_on_limit=True)
+    alarm.wait_for(state="hidden", timeout=10_000)  # the force fell below the limit again
+
+
+def test_the_connection_banner_shows_when_the_websocket_is_cut(dashboard, service,
+                                                               artifacts):
+    """The websocket is routed through Playwright: closing the route cuts the page's
+    connection (the service stays up) and refusing the reconnects keeps it down."""
+    state: dict[str, Any] = {"cut": False, "routes": []}
+
+    def route(ws: Any) -> None:
+        if state["cut"]:
+            ws.close(code=1011, reason="cut by the test")
+            return
+        ws.connect_to_server()
+        state["routes"].append(ws)
+
+    session: Session = dashboard("viewer", before_goto=lambda p: p.route_web_socket(
+        re.compile(r"/ws/live"), route))
+    page = session.page
+    banner = by_id(page, "connection-banner")
+    assert banner.count() == 0 or not banner.is_visible()
+    state["cut"] = True
+    for ws in state["routes"]:
+        ws.close(code=1011, reason="cut by the test")
+    page.wait_for_function("() => window.lumenforce.connected === false", timeout=10_000)
+    banner.wait_for(state="visible", timeout=10_000)
+    assert banner.inner_text().strip(), "the banner says nothing"
+    page.screenshot(path=str(artifacts / "connection-lost.png"))
+    state["cut"] = False  # let the next reconnect through
+    page.wait_for_function("() => window.lumenforce.connected === true", timeout=20_000)
+    banner.wait_for(state="hidden", timeout=10_000)
+
+
+def test_dashboard_screenshot_for_the_readme(dashboard, service, artifacts):
+    """A dashboard mid-trial (contacts, charts, the wall map filling) for docs/dashboard.png."""
+    service.insertion_between(130.0, 200.0)
+    op = service.api("operator")
+    trial = op.post("/api/trials", json={"target": "LCCA", "guidewire": "stiff-035",
+                                         "operator": "F2", "notes": "README screenshot"})
+    trial.raise_for_status()
+    page = dashboard("operator").page
+    assert op.post(f"/api/trials/{trial.json()['id']}/start").status_code == 200
+    try:
+        service.jog_for(2.5, 8.0, 60.0)
+        wait_painted(page, 20)
+        page.wait_for_timeout(500)
+        page.screenshot(path=str(artifacts / "dashboard-trial.png"))
+        shot = artifacts / "dashboard-trial-full.png"  # every panel: the README's picture
+        page.screenshot(path=str(shot), full_page=True)
+        for name in ("cf-chart", "resultant-chart", "stress-chart", "wall-map",
+                     "report-by-target"):
+            by_id(page, name).screenshot(path=str(artifacts / f"{name}.png"))
+    finally:
+        op.post(f"/api/trials/{trial.json()['id']}/stop")
+    docs = REPO / "docs"
+    docs.mkdir(exist_ok=True)
+    shutil.copyfile(shot, docs / "dashboard.png")
+    assert Path(docs / "dashboard.png").stat().st_size > 20_000
