@@ -215,6 +215,17 @@ def serve(
                 log_level="warning")
 
 
+@app.command()
+def doctor(config: ConfigOption = None) -> None:
+    """Check each configured device (servo models and firmware, error status, DAQ driver and
+    device, camera resolution and rate) and say what to fix; exit 1 if any is not usable."""
+    from .devices.doctor import run_doctor
+    from .service.config import load_rig_config
+
+    status = run_doctor(load_rig_config(config), typer.echo)
+    raise typer.Exit(status)
+
+
 @db_app.command("upgrade")
 def db_upgrade(
     config: ConfigOption = None,

@@ -161,7 +161,7 @@ def _stop(proc: subprocess.Popen[str]) -> None:
         proc.wait(10)
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="package")
 def chromium_path() -> Path:
     if not CHROMIUM.is_file() or not os.access(CHROMIUM, os.X_OK):
         message = (f"{CHROMIUM} is missing: the browser tests need Debian's Chromium "
@@ -172,7 +172,7 @@ def chromium_path() -> Path:
     return CHROMIUM
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="package")
 def service(tmp_path_factory: pytest.TempPathFactory, chromium_path: Path) -> Iterator[Service]:
     """`lumenforce serve --config RIG.toml` on the twin (started only when Chromium is there)."""
     directory = tmp_path_factory.mktemp("serve")
@@ -197,7 +197,7 @@ def service(tmp_path_factory: pytest.TempPathFactory, chromium_path: Path) -> It
         _stop(proc)
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="package")
 def browser(chromium_path: Path) -> Iterator[Any]:
     from playwright.sync_api import sync_playwright
 
@@ -294,7 +294,7 @@ def dashboard(browser: Any, service: Service) -> Iterator[Any]:
             session.context.close()
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="package")
 def artifacts() -> Path:
     ARTIFACTS.mkdir(exist_ok=True)
     return ARTIFACTS
@@ -304,7 +304,7 @@ MEASURED: dict[str, Any] = {}
 """The frame-to-paint measurement of this session (printed in the terminal summary)."""
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="package")
 def frame_to_paint(artifacts: Path) -> Iterator[dict[str, Any]]:
     """Collects the frame-to-paint measurement; written to test-artifacts/frame_to_paint.json
     and printed in pytest's terminal summary."""

@@ -35,7 +35,8 @@ from lumenforce.analysis.config import (
 )
 from lumenforce.analysis.pipeline import FrameAnalyzer
 from lumenforce.analysis.video import read_image_gray
-from lumenforce.devices.protocols import Camera, DeviceStatus, ForceSensor, Robot
+from lumenforce.devices.factory import RigDevices, build_devices
+from lumenforce.devices.protocols import Camera, DeviceError, DeviceStatus, ForceSensor, Robot
 from lumenforce.errors import LumenForceError
 from lumenforce.io.profile_csv import CsvFormatError, read_ei_profile_csv
 from lumenforce.service.auth import Role, Tokens
@@ -106,12 +107,6 @@ class Runtime:
     """Everything `lumenforce serve` runs, on one RigConfig (see the module docstring)."""
 
     def __init__(self, config: RigConfig) -> None:
-        if not (config.camera.driver == config.robot.driver == config.ft_sensor.driver
-                == "simulated"):
-            raise RuntimeSetupError(
-                "camera.driver, robot.driver, ft_sensor.driver: only the digital twin "
-                f"('simulated') is available in this build, got camera={config.camera.driver!r}"
-                f", robot={config.robot.driver!r}, ft_sensor={config.ft_sensor.driver!r}")
         self.config = config
         self.data_dir = config.server.data_dir
         self.tokens = Tokens.load(config.auth, self.data_dir)
@@ -124,6 +119,7 @@ class Runtime:
         self._store: TrialStore | None = None
         self._recorder: Recorder | None = None
         self._twin: DigitalTwin | None = None
+        self._devices: RigDevices | None = None
         self._jog: JogController | None = None
         self._loop: LiveLoop | None = None
         self._settings: AnalysisSettings | None = None
@@ -142,7 +138,11 @@ class Runtime:
             self._recorder = Recorder(self._engine)
             self._twin = DigitalTwin(self.config)
             self._twin.start()
-            robot = self._twin.robot
+            try:
+                self._devices = build_devices(self.config, self._twin)
+            except DeviceError as exc:
+                raise RuntimeSetupError(str(exc)) from exc
+            robot = self._devices.robot
             self._jog = JogController(robot, robot.limits, self._safety.cf_limit_N,
                                       self._safety.stop_on_limit)
             self._settings = self._initial_settings()
@@ -155,10 +155,11 @@ class Runtime:
 
     def _make_loop(self, analyzer: FrameAnalyzer) -> LiveLoop:
         twin, jog, recorder = self.twin, self.jog, self.recorder
-        return LiveLoop(twin.camera, _factory(self.settings, analyzer), self.hub, recorder,
-                        twin.robot.telemetry, twin.ft_sensor, config=self.config,
+        camera = self.camera
+        return LiveLoop(camera, _factory(self.settings, analyzer), self.hub, recorder,
+                        self.robot.telemetry, self.ft_sensor, config=self.config,
                         cf_limit_n=self._safety.cf_limit_N, on_cf=jog.on_cf,
-                        frame_unix_s=twin.camera.captured_unix_s,
+                        frame_unix_s=getattr(camera, "captured_unix_s", None),
                         robot_flags=self._robot_flags, wall_mm=twin.wall_polylines_mm(),
                         on_device_error=self._on_device_error)
 
@@ -172,11 +173,12 @@ class Runtime:
         database; safe to call twice or after a failed start."""
         loop, self._loop = self._loop, None
         jog, self._jog = self._jog, None
+        devices, self._devices = self._devices, None
         twin, self._twin = self._twin, None
         recorder, self._recorder = self._recorder, None
         engine, self._engine = self._engine, None
         self._store = None
-        for closer in (loop, jog, twin, recorder):
+        for closer in (loop, jog, devices, twin, recorder):
             if closer is not None:
                 closer.close()
         if engine is not None:
@@ -214,16 +216,21 @@ class Runtime:
         return twin
 
     @property
+    def devices(self) -> RigDevices:
+        devices: RigDevices = self._require(self._devices)
+        return devices
+
+    @property
     def camera(self) -> Camera:
-        return self.twin.camera
+        return self.devices.camera
 
     @property
     def robot(self) -> Robot:
-        return self.twin.robot
+        return self.devices.robot
 
     @property
     def ft_sensor(self) -> ForceSensor:
-        return self.twin.ft_sensor
+        return self.devices.ft_sensor
 
     @property
     def settings(self) -> AnalysisSettings:

@@ -60,10 +60,13 @@ def test_dashboard_is_served_when_present(tmp_path):
         assert client.get("/").status_code == 404
 
 
-def test_real_drivers_are_refused_naming_the_keys(tmp_path):
+def test_a_real_robot_that_cannot_connect_is_refused_naming_the_port(tmp_path):
     import pytest
 
     from lumenforce.service.runtime import RuntimeSetupError
 
-    with pytest.raises(RuntimeSetupError, match="camera='opencv'"):
-        make_runtime(tmp_path, camera={"driver": "opencv", "source": 0})
+    runtime = make_runtime(tmp_path, robot={"driver": "dynamixel",
+                                            "port": str(tmp_path / "no-such-tty")})
+    with pytest.raises(RuntimeSetupError, match="no-such-tty"):
+        runtime.start()
+    runtime.close()
