@@ -14,7 +14,6 @@ import contextlib
 import json
 import os
 import signal
-import socket
 import statistics
 import subprocess
 import sys
@@ -27,6 +26,8 @@ from typing import Any
 import httpx
 import pytest
 
+from lumenforce.service.process import free_port
+
 CHROMIUM = Path("/usr/bin/chromium")
 REPO = Path(__file__).resolve().parents[2]
 ARTIFACTS = REPO / "test-artifacts"
@@ -34,12 +35,6 @@ TOKENS = {"viewer": "viewer-token-f2-0123456789",
           "operator": "operator-token-f2-0123456789",
           "researcher": "researcher-token-f2-0123456789"}
 VIEWPORT = {"width": 1600, "height": 1000}
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 @dataclass
@@ -176,7 +171,7 @@ def chromium_path() -> Path:
 def service(tmp_path_factory: pytest.TempPathFactory, chromium_path: Path) -> Iterator[Service]:
     """`lumenforce serve --config RIG.toml` on the twin (started only when Chromium is there)."""
     directory = tmp_path_factory.mktemp("serve")
-    port = _free_port()
+    port = free_port()
     rig = _rig(directory, port)
     log = directory / "serve.log"
     with log.open("a") as stream:  # the child keeps its own descriptor

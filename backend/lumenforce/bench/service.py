@@ -18,9 +18,6 @@ from __future__ import annotations
 
 import asyncio
 import json
-import secrets
-import signal
-import socket
 import statistics
 import subprocess
 import sys
@@ -31,8 +28,9 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-import httpx
 import numpy as np
+
+from ..service.process import ServeProcess
 
 P50_TARGET_MS = 15.0
 P99_TARGET_MS = 40.0
@@ -149,59 +147,7 @@ async def _client_swarm(url: str, n: int, duration_s: float) -> None:
     await asyncio.gather(*tasks, reporter)
 
 
-class _Service:
-    """`lumenforce serve` on the digital twin in a child process (a temporary data folder,
-    known tokens, a free port): what the clinician's browser connects to."""
-
-    def __init__(self, root: Path) -> None:
-        self.tokens = {role: secrets.token_urlsafe(18) for role in ("viewer", "operator",
-                                                                      "researcher")}
-        with socket.socket() as sock:
-            sock.bind(("127.0.0.1", 0))
-            self.port = int(sock.getsockname()[1])
-        self.rig = root / "rig.toml"
-        self.rig.write_text(
-            f'[server]\nport = {self.port}\ndata_dir = "data"\n[auth]\n'
-            + "".join(f'{role}_token = "{token}"\n' for role, token in self.tokens.items()))
-        self.log = root / "serve.log"
-        self.base = f"http://127.0.0.1:{self.port}"
-        self.ws_url = f"ws://127.0.0.1:{self.port}/ws/live?token={self.tokens['viewer']}"
-        self._proc: subprocess.Popen[bytes] | None = None
-
-    def start(self, timeout_s: float = 120.0) -> None:
-        with self.log.open("ab") as log:
-            self._proc = subprocess.Popen([sys.executable, "-m", "lumenforce", "serve",
-                                           "--config", str(self.rig)],
-                                          stdout=subprocess.DEVNULL, stderr=log)
-        deadline = time.monotonic() + timeout_s
-        with self.client("viewer") as client:
-            while time.monotonic() < deadline:
-                if self._proc.poll() is not None:
-                    raise RuntimeError(f"lumenforce serve exited: {self.log.read_text()}")
-                try:
-                    if client.get("/api/health").status_code == 200:
-                        return
-                except httpx.TransportError:
-                    pass
-                time.sleep(0.3)
-        raise RuntimeError(f"lumenforce serve did not come up: {self.log.read_text()}")
-
-    def client(self, role: str) -> httpx.Client:
-        return httpx.Client(base_url=self.base, timeout=5.0,
-                            headers={"Authorization": f"Bearer {self.tokens[role]}"})
-
-    def stop(self) -> None:
-        if self._proc is None:
-            return
-        self._proc.send_signal(signal.SIGINT)
-        try:
-            self._proc.wait(20.0)
-        except subprocess.TimeoutExpired:
-            self._proc.kill()
-            self._proc.wait(5.0)
-
-
-def _drive(service: _Service, stop: threading.Event, insertion_mm_s: float,
+def _drive(service: ServeProcess, stop: threading.Event, insertion_mm_s: float,
            rotation_deg_s: float, lo_mm: float = 80.0, hi_mm: float = 200.0) -> None:
     """The operator: holds the jog (renewed every 0.1 s) pushing the wire back and forth
     between lo_mm and hi_mm, turning it, until stop."""
@@ -242,7 +188,7 @@ def run_service_bench(echo: Callable[[str], None] = print, seconds: float = 10.0
             echo("starting lumenforce serve on the digital twin (1080p, 30 FPS) ...")
             folder = tempfile.TemporaryDirectory(prefix="lumenforce-bench-")
             stack.append(folder.cleanup)
-            service = _Service(Path(folder.name))
+            service = ServeProcess(Path(folder.name))
             service.start()
             stack.append(service.stop)
             stop_drive = threading.Event()
