@@ -122,8 +122,9 @@ def test_jog_reaches_goal_registers_and_positions_integrate(
     assert t1.state == "moving"
     assert t1.insertion_mm_s == pytest.approx(50 * 0.119904, rel=1e-4)
     dt = t1.t_s - t0.t_s
-    assert t1.insertion_mm - t0.insertion_mm == pytest.approx(50 * 0.119904 * dt, abs=0.1)
-    assert t1.rotation_deg - t0.rotation_deg == pytest.approx(-66 * 1.374 * dt, abs=3.0)
+    # positions and t_s come from different bus reads: allow a few 60 Hz bus periods
+    assert t1.insertion_mm - t0.insertion_mm == pytest.approx(50 * 0.119904 * dt, abs=0.3)
+    assert t1.rotation_deg - t0.rotation_deg == pytest.approx(-66 * 1.374 * dt, abs=6.0)
     clamped = robot.command_velocity(100.0, 0.0)
     assert clamped.insertion_mm_s == 20.0 and "20 mm/s" in (clamped.reason or "")
     assert wait_for(lambda: emu.servo(1).goal_velocity_raw == 166)

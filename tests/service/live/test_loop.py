@@ -98,8 +98,9 @@ async def test_the_loop_publishes_records_and_raises_the_cf_alarm(twin):
     assert calls and all(over == (f > 1e-4) for f, over in calls)
     # rows: every analysed frame while recording, every F/T sample (60 Hz), robot ~20 Hz
     assert n_frames >= 20 and all(tid == 5 for tid, _, _ in recorder.frames)
-    assert len(recorder.frames) == n_frames  # nothing after recording stopped
-    assert 120 <= len(recorder.resultant) <= 200
+    # nothing after recording stopped but the frame already being analysed then
+    assert n_frames <= len(recorder.frames) <= n_frames + 1
+    assert 120 <= len(recorder.resultant) <= 260  # 60 Hz over the ~3 s (longer when loaded)
     assert 20 <= len(recorder.robot) <= 70  # ~20 Hz; fewer when the machine is loaded
     assert recorder.frames[-1][2] and set(recorder.frames[-1][2][0]) >= {"contact_id", "f_N"}
     stats = loop.stats()
