@@ -87,7 +87,17 @@ def test_failed_commits_keep_the_rows(tmp_path: Path) -> None:
         upgrade(engine)
         TrialStore(engine).create_trial("LCCA")  # trial 1 exists now
         recorder.add_frame(1, {"frame": 10, "t_s": 10 / 30, "status": "ok"})
-        recorder.flush()
+        # a pooled connection may still hold the pre-migration snapshot for one more try:
+        # the queued rows must get through once it is gone
+        deadline = time.monotonic() + 5.0
+        while True:
+            try:
+                recorder.flush()
+                break
+            except StorageError:
+                if time.monotonic() > deadline:
+                    raise
+                time.sleep(0.1)
         assert recorder.health()["pending"] == 0 and recorder.health()["ok"]
     finally:
         recorder.close()
