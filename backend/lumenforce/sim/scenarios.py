@@ -10,7 +10,7 @@ next ostium) and, when the tip drops into a wrong branch or jams, pulls back and
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
 from types import MappingProxyType
 
@@ -25,6 +25,8 @@ from .phantom_library import get_phantom
 AORTA = frozenset({"descending-aorta", "arch", "ascending-aorta"})
 WIRE_PROFILE = "stiff-035"
 COMMITTED_MM = 12.0  # a tip this far past a wrong branch's ostium has dropped into it
+STALL_WINDOW_MM, STALL_FRACTION = 20.0, 0.25  # the tip moving less than this share of the
+# last STALL_WINDOW_MM pushed: the wire is buckling or looping, the operator stops pushing
 
 
 class UnknownScenarioError(LumenForceError, KeyError):
@@ -181,19 +183,28 @@ class _Operator:
             self._command(l0 + (insertion_mm - l0) * k / n, r0 + (rotation_deg - r0) * k / n)
 
     def advance(self, leg: Leg, allowed: frozenset[str], then: str | None,
-                limit_mm: float) -> str:
-        """Advance until the tip is leg.depth_mm into leg.vessel or already in the next leg's
-        vessel ("reached"), leaves the route's lumen ("wrong:<vessel>") or the insertion
-        reaches limit_mm ("limit")."""
+                limit_mm: float, depth_mm: float, near_next_mm: float | None) -> str:
+        """Advance until the tip is depth_mm into leg.vessel (or near_next_mm from the next
+        leg's ostium) or already in the next leg's vessel ("reached"), leaves the route's
+        lumen ("wrong:<vessel>"), stops following the wire ("stalled": the wire buckles or
+        loops behind it) or the insertion reaches limit_mm ("limit")."""
+        trail = [(self.insertion, self.tip_mm())]
         while self.insertion < limit_mm - 1e-9:
             self._command(min(self.insertion + self.d_mm, limit_mm), self.rotation)
+            trail.append((self.insertion, self.tip_mm()))
+            while len(trail) > 2 and trail[-1][0] - trail[1][0] >= STALL_WINDOW_MM:
+                trail.pop(0)
+            pushed = trail[-1][0] - trail[0][0]
+            if pushed >= STALL_WINDOW_MM and np.hypot(*(trail[-1][1] - trail[0][1])) \
+                    < STALL_FRACTION * pushed:
+                return "stalled"
             vessel, depth = self.tip(leg.vessel)
             if then and vessel == then:
                 return "reached"
-            if leg.near_next_mm is None:
-                if vessel == leg.vessel and depth >= leg.depth_mm:
+            if near_next_mm is None:
+                if vessel == leg.vessel and depth >= depth_mm:
                     return "reached"
-            elif then and self.tip(then)[1] <= leg.near_next_mm:
+            elif then and self.tip(then)[1] <= near_next_mm:
                 return "reached"
             if vessel is None or (
                     not allowed.intersection(vessels_containing(self.sim.phantom, self.tip_mm()))
@@ -209,13 +220,65 @@ def default_simulator(scenario: Scenario) -> GuidewireSimulator:
                               NavigationSettings(mu=0.05))
 
 
+@dataclass(frozen=True)
+class Attempt:
+    """One try at a leg: turn the tip to rotation_deg after pulling back back_mm behind where
+    the leg began, then advance until depth_mm past the leg's ostium (or near_next_mm from the
+    next one)."""
+
+    rotation_deg: float
+    back_mm: float
+    depth_mm: float
+    near_next_mm: float | None
+
+
+FAN_DEG = (15.0, 30.0)  # after the leg's own orientations: these either side of its first
+BACK_MM = 20.0  # a second round pulls back this much further (another friction history)
+HANDOVER_FACTORS = (1.6, 0.6)  # an intermediate leg also hands over later, then earlier
+
+
+def _distinct(rotations_deg: Iterable[float]) -> list[float]:
+    """The rotations in order, without those giving the same in-plane tip as an earlier one
+    (the angled tip's in-plane bend goes with cos(rotation))."""
+    kept: list[float] = []
+    for rotation in rotations_deg:
+        if all(abs(math.cos(math.radians(rotation)) - math.cos(math.radians(k))) > 1e-3
+               for k in kept):
+            kept.append(rotation)
+    return kept
+
+
+def leg_attempts(leg: Leg, last: bool) -> list[Attempt]:
+    """The tries at leg an operator makes, in order: each of its orientations; then its
+    first one and the ones FAN_DEG either side of it (in 0..180 deg), pulled back BACK_MM
+    further; for an intermediate leg also handing over later or earlier (HANDOVER_FACTORS).
+    The last leg's depth is the target and stays."""
+    own = _distinct(leg.rotations_deg)
+    fan = _distinct((*own, *(min(max(own[0] + sign * d, 0.0), 180.0)
+                             for d in FAN_DEG for sign in (1, -1))))[len(own):]
+    attempts = [Attempt(r, 0.0, leg.depth_mm, leg.near_next_mm) for r in own]
+    attempts += [Attempt(r, BACK_MM, leg.depth_mm, leg.near_next_mm) for r in (own[0], *fan)]
+    if not last:
+        attempts += [Attempt(own[0], 0.0, leg.depth_mm * factor,
+                             None if leg.near_next_mm is None else leg.near_next_mm * factor)
+                     for factor in HANDOVER_FACTORS]
+    return attempts
+
+
 def run_scenario(scenario: Scenario, simulator: GuidewireSimulator | None = None,
                  max_insertion_mm: float = 250.0,
                  on_step: Callable[[WireState], None] | None = None,
-                 insertion_step_mm: float = 2.0, rotation_step_deg: float = 10.0
-                 ) -> ScenarioResult:
+                 insertion_step_mm: float = 2.0, rotation_step_deg: float = 10.0,
+                 max_attempts: int = 40) -> ScenarioResult:
     """Run the scenario's script on simulator (a fresh default one if None), calling
-    on_step(state) after every increment; the insertion never exceeds max_insertion_mm."""
+    on_step(state) after every increment; the insertion never exceeds max_insertion_mm.
+
+    Closed loop: each leg is tried as `leg_attempts` says until the tip is where the leg
+    leads; when a leg has no tries left the script goes back to the previous leg's next try
+    (the operator pulls back further and starts over from there). At most max_attempts
+    tries in all: the result then says what was tried."""
+    if max_attempts < 1:
+        raise ValueError(f"max_attempts: {max_attempts} must be >= 1")
     sim = simulator or default_simulator(scenario)
     op = _Operator(sim, insertion_step_mm, rotation_step_deg, on_step)
     log: list[str] = []
@@ -226,27 +289,39 @@ def run_scenario(scenario: Scenario, simulator: GuidewireSimulator | None = None
     except SimulationError as exc:
         return ScenarioResult(False, op.waypoints, op.tip()[0], f"approach failed: {exc}",
                               sim.state)
-    allowed = set(AORTA)
-    for index, leg in enumerate(route):
+    plans = [leg_attempts(leg, index == len(route) - 1) for index, leg in enumerate(route)]
+    allowed = [AORTA | {leg.vessel for leg in route[:index + 2]} for index in range(len(route))]
+    starts = [op.insertion] + [0.0] * (len(route) - 1)  # insertion where each leg began
+    tried = [0] * len(route)
+    index = attempts = 0
+    while index < len(route):
+        if tried[index] >= len(plans[index]) or attempts >= max_attempts:
+            if index == 0 or attempts >= max_attempts:
+                return ScenarioResult(False, op.waypoints, op.tip()[0],
+                                      f"{scenario.target_vessel} not reached after {attempts} "
+                                      f"tries: " + "; ".join(log), sim.state)
+            tried[index] = 0
+            index -= 1  # this leg cannot be done from here: the previous one tries again
+            continue
+        leg, plan = route[index], plans[index][tried[index]]
+        tried[index] += 1
+        attempts += 1
         then = route[index + 1].vessel if index + 1 < len(route) else None
-        allowed |= {leg.vessel} | ({then} if then else set())
-        leg_start_mm = op.insertion
-        outcome = "not tried"
-        for attempt, rotation in enumerate(leg.rotations_deg):
-            try:
-                if attempt:  # a miss: pull back to where the leg began, turn, re-advance
-                    op.move(min(op.insertion, leg_start_mm), op.rotation)
-                op.move(op.insertion, rotation)
-                outcome = op.advance(leg, frozenset(allowed), then, max_insertion_mm)
-            except SimulationError as exc:
-                outcome = f"jammed ({exc})"
-            log.append(f"{leg.vessel} at {rotation:.0f} deg: {outcome}")
-            if outcome == "reached":
-                break
-        if outcome != "reached":
-            return ScenarioResult(False, op.waypoints, op.tip()[0],
-                                  f"{scenario.target_vessel} not reached: " + "; ".join(log),
-                                  sim.state)
+        try:
+            back_to = max(0.0, starts[index] - plan.back_mm)
+            if op.insertion > back_to + 1e-9:
+                op.move(back_to, op.rotation)
+            op.move(op.insertion, plan.rotation_deg)
+            outcome = op.advance(leg, allowed[index], then, max_insertion_mm,
+                                 plan.depth_mm, plan.near_next_mm)
+        except SimulationError as exc:
+            outcome = f"jammed ({exc})"
+        back = f", {plan.back_mm:.0f} mm further back" if plan.back_mm else ""
+        log.append(f"{leg.vessel} at {plan.rotation_deg:.0f} deg{back}: {outcome}")
+        if outcome == "reached":
+            index += 1
+            if index < len(route):
+                starts[index], tried[index] = op.insertion, 0
     vessel, depth = op.tip(scenario.target_vessel)
     reached = vessel == scenario.target_vessel
     return ScenarioResult(reached, op.waypoints, vessel,
