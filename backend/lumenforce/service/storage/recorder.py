@@ -14,7 +14,7 @@ import math
 import numbers
 import threading
 import time
-from collections.abc import Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from typing import Any
 
 from sqlalchemy import Engine, Table, insert, select
@@ -76,13 +76,15 @@ class Recorder:
     deflection_mm, sum_fx_N, sum_fy_N, latency_ms (frame, t_s, status required); contacts the
     frame's contact dicts (CONTACT_COLUMNS; frame and t_s default to the frame's).
     ``add_resultant(trial_id, row)``: RESULTANT_COLUMNS. ``add_robot(trial_id, row)``:
-    ROBOT_COLUMNS and state. Unknown keys are ignored; NaN is stored as NULL.
+    ROBOT_COLUMNS and state. Unknown keys are ignored; NaN is stored as NULL. clock: the
+    monotonic seconds the ages in `health()` are measured with.
     """
 
-    def __init__(self, engine: Engine, flush_s: float = 0.5) -> None:
+    def __init__(self, engine: Engine, flush_s: float = 0.5,
+                 clock: Callable[[], float] = time.monotonic) -> None:
         if not flush_s > 0:
             raise ValueError(f"flush_s: {flush_s} is not a positive number of seconds")
-        self.engine, self.flush_s = engine, float(flush_s)
+        self.engine, self.flush_s, self._clock = engine, float(flush_s), clock
         self._pending: dict[str, list[dict[str, Any]]] = {k: [] for k in _KINDS}
         self._oldest: float | None = None  # monotonic time of the oldest pending row
         self._oldest_batch: float | None = None  # the same for the batch being committed
@@ -108,7 +110,7 @@ class Recorder:
             for kind, items in rows.items():
                 self._pending[kind].extend(items)
             if self._oldest is None:
-                self._oldest = time.monotonic()
+                self._oldest = self._clock()
 
     def add_frame(self, trial_id: int, frame_row: Mapping[str, Any],
                   contacts: Iterable[Mapping[str, Any]] = ()) -> None:
@@ -185,7 +187,7 @@ class Recorder:
             with self._lock:
                 self._committed += n
                 self._failing = False
-                self._last_commit = time.monotonic()
+                self._last_commit = self._clock()
             return n
 
     def _insert(self, batch: dict[str, list[dict[str, Any]]]) -> None:
@@ -224,7 +226,7 @@ class Recorder:
         since the last successful commit (None: none yet), age of the oldest uncommitted row
         (0 when none; above ~1 s data is at risk), commit errors so far, the last error, rows
         committed and orphaned rows discarded."""
-        now = time.monotonic()
+        now = self._clock()
         with self._lock:
             pending = sum(len(rows) for rows in self._pending.values())
             running = self._thread.is_alive()
