@@ -4,10 +4,11 @@ Six differential voltage channels DEVICE/ai0:5 (gauges G0..G5, +/-10 V), hardwar
 continuous acquisition at `sample_rate_hz` (default 20 x rate_hz); a reader thread reads blocks of
 sample_rate_hz / rate_hz samples (one block per output sample, paced by the DAQ clock), averages
 them, and converts with the .cal matrix: FT = M @ (V - bias). tare() takes the bias from the
-latest unloaded blocks. A block with any gauge at or above the calibration's saturation voltage
-is flagged in status() (the F/T values are invalid while it lasts). Without the NI-DAQmx driver
-start() raises NidaqDriverMissing: never a silent switch to simulated data. nidaqmx is imported
-lazily, and `task_factory` lets tests inject a stand-in for nidaqmx.Task.
+blocks sampled after the request (the sensor unloaded then). A block with any gauge at or above
+the calibration's saturation voltage is flagged in status() (the F/T values are invalid while
+it lasts). Without the NI-DAQmx driver start() raises NidaqDriverMissing: never a silent switch
+to simulated data. nidaqmx is imported lazily, and `task_factory` lets tests inject a stand-in
+for nidaqmx.Task.
 """
 
 from __future__ import annotations
@@ -124,6 +125,8 @@ class NidaqForceSensor:
         self._clock = clock
         self._buffer_s = buffer_s
         self._lock = threading.Lock()
+        self._ingested = threading.Condition(self._lock)  # notified on every new block
+        self._blocks_total = 0  # blocks ingested since construction (survives reopening)
         self._samples: deque[FTSample] = deque(maxlen=max(1, int(buffer_s * self._rate_hz)))
         self._recent_v: deque[np.ndarray] = deque(maxlen=tare_blocks)
         self._bias_v = np.zeros(6)
@@ -243,6 +246,8 @@ class NidaqForceSensor:
             if self._saturated:
                 self._saturated_blocks += 1
             self._error = None
+            self._blocks_total += 1
+            self._ingested.notify_all()
 
     def read(self) -> list[FTSample]:
         """All samples since the previous read, oldest first (DeviceStateError while the DAQ
@@ -256,18 +261,23 @@ class NidaqForceSensor:
             self._samples.clear()
         return out
 
-    def tare(self) -> None:
-        """Bias = the mean gauge volts of the latest unloaded blocks (up to tare_blocks)."""
-        deadline = time.monotonic() + 1.0
-        while True:
-            with self._lock:
-                recent = list(self._recent_v)
-                if recent:
-                    self._bias_v = np.mean(recent, axis=0)
-                    return
-            if self._thread is None or time.monotonic() > deadline:
-                raise DeviceStateError("ft_sensor: no samples to tare from yet")
-            time.sleep(0.01)
+    def tare(self, timeout_s: float | None = None) -> None:
+        """Bias = the mean gauge volts of tare_blocks blocks sampled after this call (the
+        wire must be unloaded now; blocks from before the request are never used). Waits
+        for them, at most timeout_s (default: their duration + 2 s); DeviceStateError if
+        they do not arrive, the bias then unchanged."""
+        needed = self._recent_v.maxlen or 1
+        wait_s = needed / self._rate_hz + 2.0 if timeout_s is None else timeout_s
+        with self._ingested:
+            if self._thread is None:
+                raise DeviceStateError("ft_sensor: not started; no samples to tare from")
+            first = self._blocks_total
+            if not self._ingested.wait_for(lambda: self._blocks_total - first >= needed,
+                                           timeout=wait_s):
+                raise DeviceStateError(
+                    f"ft_sensor: tare needs {needed} new blocks, {self._blocks_total - first} "
+                    f"arrived in {wait_s:.1f} s" + (f" ({self._error})" if self._error else ""))
+            self._bias_v = np.mean(list(self._recent_v)[-needed:], axis=0)
 
     def status(self) -> DeviceStatus:
         with self._lock:
