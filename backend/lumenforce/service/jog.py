@@ -192,25 +192,32 @@ class JogController:
                             self._command[0], self._command[1], self._last_cf,
                             self._cf_limit, self._stop_on_limit, message)
 
+    def check_deadman(self) -> float | None:
+        """Stop the robot if the deadman has lapsed (what the watchdog thread runs); the
+        seconds left until it lapses, None when no jog is live."""
+        with self._lock:
+            deadline, now = self._deadline, self._clock()
+            if deadline is None:
+                return None
+            if now < deadline:
+                return deadline - now
+            self._deadline = None
+            self._command = (0.0, 0.0)
+            self.lapses += 1
+            try:
+                self._robot.stop()
+            except LumenForceError:
+                pass  # the device's failure is reported by the loop's health
+            return None
+
     def _watch(self) -> None:
         """Stop the robot when the deadman lapses."""
         while True:
             with self._lock:
                 if self._closed:
                     return
-                deadline = self._deadline
-                now = self._clock()
-                if deadline is not None and now >= deadline:
-                    self._deadline = None
-                    self._command = (0.0, 0.0)
-                    self.lapses += 1
-                    try:
-                        self._robot.stop()
-                    except LumenForceError:
-                        pass  # the device's failure is reported by the loop's health
-                    deadline = None
-            timeout = None if deadline is None else max(deadline - now, 0.0)
-            self._wake.wait(timeout if timeout is None else min(timeout, 0.05))
+            remaining = self.check_deadman()
+            self._wake.wait(None if remaining is None else min(remaining, 0.05))
             self._wake.clear()
 
     def close(self) -> None:

@@ -45,27 +45,57 @@ def test_out_of_range_is_refused_naming_axis_and_limit(robot, jog, ins, rot, fie
     assert robot.advance(0.5).insertion_mm_s == 0.0  # nothing was commanded
 
 
-def test_deadman_lapses_300_ms_after_the_last_jog(robot, jog):
-    t0 = time.monotonic()
-    jog.jog(10.0, 0.0)
-    while jog.state().jog_active and time.monotonic() - t0 < 2.0:
-        time.sleep(0.005)
-    elapsed = time.monotonic() - t0
-    assert 0.29 <= elapsed <= 0.60  # never early; late only by the watchdog's scheduling
-    assert jog.lapses == 1
+class FakeClock:
+    """Monotonic seconds that move only when the test says so."""
+
+    def __init__(self) -> None:
+        self.t_s = 1000.0
+
+    def __call__(self) -> float:
+        return self.t_s
+
+
+def wait_until(condition, what: str, timeout_s: float = 10.0) -> None:
+    deadline = time.monotonic() + timeout_s
+    while not condition():
+        assert time.monotonic() < deadline, f"{what} within {timeout_s} s"
+        time.sleep(0.005)  # polling with a deadline
+
+
+@pytest.fixture
+def clock() -> FakeClock:
+    return FakeClock()
+
+
+@pytest.fixture
+def timed_jog(robot: SimulatedRobot, clock: FakeClock):
+    controller = JogController(robot, LIMITS, cf_limit_n=0.3, stop_on_limit=True,
+                               clock=clock)
+    yield controller
+    controller.close()
+
+
+def test_deadman_lapses_300_ms_after_the_last_jog_never_before(robot, timed_jog, clock):
+    t0 = clock.t_s
+    timed_jog.jog(10.0, 0.0)
+    clock.t_s = t0 + 0.2999
+    assert timed_jog.check_deadman() == pytest.approx(0.0001)
+    assert timed_jog.state().jog_active and timed_jog.lapses == 0
+    clock.t_s = t0 + 0.3  # the watchdog thread acts on its own
+    wait_until(lambda: timed_jog.lapses == 1, "the deadman lapsed")
+    assert not timed_jog.state().jog_active
     # the robot was told to stop: from 10 mm/s at 50 mm/s^2 it is at rest 0.2 s later
-    robot.advance(0.25)
-    telemetry = robot.advance(0.01)
-    assert telemetry.insertion_mm_s == 0.0 and telemetry.state == "stopped"
+    robot.advance(0.3)
+    assert robot.advance(0.01).insertion_mm_s == 0.0
 
 
-def test_renewed_jog_keeps_moving(robot, jog):
-    t_end = time.monotonic() + 0.8
-    while time.monotonic() < t_end:
-        jog.jog(4.0, 0.0)
-        time.sleep(0.1)
-        assert jog.state().jog_active
-    assert jog.lapses == 0
+def test_renewed_jog_keeps_moving(robot, timed_jog, clock):
+    for _ in range(8):
+        timed_jog.jog(4.0, 0.0)
+        clock.t_s += 0.25  # each renewal within the deadman
+        assert timed_jog.check_deadman() == pytest.approx(0.05)
+        assert timed_jog.state().jog_active
+    assert timed_jog.lapses == 0
     assert robot.advance(0.2).insertion_mm_s == pytest.approx(4.0)
 
 

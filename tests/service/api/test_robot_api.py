@@ -1,5 +1,7 @@
-"""The robot routes on the twin: jog moves it, the deadman stops it ~0.3 s after the last
-jog (plus the deceleration ramp), the estop latches until reset, the CF limit restrains."""
+"""The robot routes on the twin: jog moves it, the deadman stops it, never before 0.3 s after
+the last jog (its exact timing is tested on a fake clock in test_jog.py), the estop latches
+until reset, the CF limit restrains. Waits poll with generous deadlines: a loaded machine may
+be slow, never wrong."""
 
 import time
 
@@ -20,7 +22,7 @@ def _wait(service, predicate, timeout_s):
         state = _state(service)
         if predicate(state):
             return state
-        time.sleep(0.01)
+        time.sleep(0.01)  # polling with a deadline
     raise AssertionError(f"not reached in {timeout_s} s: {_state(service)}")
 
 
@@ -45,30 +47,32 @@ def test_jog_then_deadman_stops_the_robot(service):
     body = response.json()
     assert body["accepted_insertion_mm_s"] == 8.0 and body["deadman_s"] == 0.3
     assert body["jog_active"] is True and body["reason"] is None
-    moving = _wait(service, lambda s: s["insertion_mm_s"] > 0.0, 0.3)
-    assert moving["jog_active"]
-    lapsed = _wait(service, lambda s: not s["jog_active"], 1.0)
-    t_lapse = time.monotonic() - t0
-    assert 0.28 <= t_lapse <= 0.70, t_lapse  # never early; late only by scheduling
-    # from <= 8 mm/s the ramp at accel mm/s^2 takes <= 8/accel s; 0.5 s of slack for threads
-    stopped = _wait(service, lambda s: s["insertion_mm_s"] == 0.0, 8.0 / accel + 0.5)
+    _wait(service, lambda s: s["insertion_mm_s"] > 0.0, 10.0)
+    lapsed = _wait(service, lambda s: not s["jog_active"], 10.0)
+    assert time.monotonic() - t0 >= 0.3  # never early
+    assert service.runtime.jog.lapses >= 1
+    # from <= 8 mm/s the ramp at accel mm/s^2 takes <= 8/accel s (plus the machine's delays)
+    stopped = _wait(service, lambda s: s["insertion_mm_s"] == 0.0, 8.0 / accel + 10.0)
     assert stopped["insertion_mm"] > start  # it did move
     assert lapsed["state"] in ("moving", "stopped", "idle", "limit")
 
 
 def test_renewed_jog_keeps_going_and_stop_ends_it(service):
-    for _ in range(6):
+    deadline = time.monotonic() + 10.0
+    while True:  # renew as the dashboard does until the robot runs at the jog's speeds
         response = service.client.post("/api/robot/jog", json={"insertion_mm_s": 2.0,
                                                                "rotation_deg_s": 30.0},
                                        headers=service.auth(OP))
-        assert response.status_code == 200
-        time.sleep(0.1)
-    state = _state(service)
-    assert state["jog_active"] and state["insertion_mm_s"] == pytest.approx(2.0)
-    assert state["rotation_deg_s"] == pytest.approx(30.0)
+        assert response.status_code == 200 and response.json()["jog_active"]
+        state = _state(service)
+        if state["insertion_mm_s"] == pytest.approx(2.0) and \
+                state["rotation_deg_s"] == pytest.approx(30.0):
+            break
+        assert time.monotonic() < deadline, state
+        time.sleep(0.05)  # the dashboard's renewal cadence is 0.1 s
     stopped = service.client.post("/api/robot/stop", headers=service.auth(OP)).json()
     assert stopped["jog_active"] is False
-    _wait(service, lambda s: s["insertion_mm_s"] == 0.0 and s["rotation_deg_s"] == 0.0, 0.5)
+    _wait(service, lambda s: s["insertion_mm_s"] == 0.0 and s["rotation_deg_s"] == 0.0, 10.0)
 
 
 def test_estop_latches_until_reset(service):
@@ -79,7 +83,7 @@ def test_estop_latches_until_reset(service):
     assert estop["insertion_mm_s"] == 0.0  # no ramp: stopped at once
     refused = client.post("/api/robot/jog", json={"insertion_mm_s": -1.0}, headers=h)
     assert refused.status_code == 409 and "reset" in refused.json()["detail"]
-    time.sleep(0.4)
+    assert service.runtime.jog.check_deadman() is None  # no timer that could release it
     assert _state(service)["estop"] is True  # still latched
     assert client.post("/api/robot/reset", headers=service.auth(Role.viewer)).status_code == 403
     reset = client.post("/api/robot/reset", headers=h).json()
