@@ -127,6 +127,7 @@ class LiveLoop:
         self._alarms: dict[tuple[str, str], _Alarm] = {}
         self._alarm_lock = threading.Lock()
         self._last_image: tuple[int, np.ndarray] | None = None
+        self._last_robot_t_s: float | None = None  # device time of the last telemetry row
         self.latest_result: FrameResult | None = None
         # statistics (written by the frame worker, read by anyone)
         self._latency_ms: deque[float] = deque(maxlen=stats_window)
@@ -437,7 +438,9 @@ class LiveLoop:
                 self._error("robot_flags", exc)
         self.hub.publish(msg.robot_message(telemetry, flags))
         trial = self._recording
-        if trial is not None and self.recorder is not None:
+        fresh = telemetry.t_s != self._last_robot_t_s  # a device not updated since: no new row
+        self._last_robot_t_s = telemetry.t_s
+        if trial is not None and self.recorder is not None and fresh:
             try:
                 self.recorder.add_robot(trial, msg.robot_row(telemetry))
             except Exception as exc:

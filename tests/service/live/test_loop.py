@@ -1,9 +1,9 @@
 """LiveLoop on the twin: frames, F/T and robot messages, recording, CF alarm, device errors."""
 
-import asyncio
 import json
 import time
 
+import numpy as np
 import pytest
 
 from lumenforce.devices.protocols import DeviceError
@@ -56,13 +56,26 @@ def twin():
     t.close()
 
 
-async def _collect(hub: Hub, seconds: float) -> list[dict]:
+async def _collect_until(hub: Hub, done, timeout_s: float = 120.0) -> list[dict]:
+    """The hub's messages from now until done(messages) holds (polled as they arrive); fail
+    naming the deadline if it never does."""
     out: list[dict] = []
     async with hub.subscribe() as sub:
-        end = time.monotonic() + seconds
-        while time.monotonic() < end:
+        end = time.monotonic() + timeout_s
+        while not done(out):
+            assert time.monotonic() < end, f"not done within {timeout_s} s: " \
+                f"{sorted({m['type'] for m in out})}"
             out.extend(await sub.next(0.2))
     return out
+
+
+def _kinds(messages: list[dict]) -> set[str]:
+    return {m["type"] for m in messages}
+
+
+def _cf_alarm(messages: list[dict]) -> bool:
+    return any(m["type"] == "alarm" and m["kind"] == "cf_limit" and m["active"]
+               for m in messages)
 
 
 async def test_the_loop_publishes_records_and_raises_the_cf_alarm(twin):
@@ -75,17 +88,18 @@ async def test_the_loop_publishes_records_and_raises_the_cf_alarm(twin):
     loop.start()
     try:
         loop.recording_trial_id = 5
-        messages = await _collect(hub, 3.0)
+        messages = await _collect_until(hub, lambda out: len(recorder.frames) >= 20 and len(
+            recorder.robot) >= 5 and _cf_alarm(out) and {"frame", "ft", "robot", "cf_map",
+                                                         "health"} <= _kinds(out))
         loop.recording_trial_id = None
         n_frames = len(recorder.frames)
-        await asyncio.sleep(0.3)
+        # three more frames published after recording stopped
+        await _collect_until(hub, lambda out: sum(m["type"] == "frame" for m in out) >= 3)
     finally:
         loop.close()
         twin.close()
     for m in messages:
         json.dumps(m, allow_nan=False)
-    kinds = {m["type"] for m in messages}
-    assert {"frame", "ft", "robot", "cf_map", "health", "alarm"} <= kinds
     frames = [m for m in messages if m["type"] == "frame"]
     ok = [m for m in frames if m["status"] == "ok"]
     assert len(ok) >= 0.8 * len(frames) and ok[-1]["contacts"]
@@ -93,15 +107,15 @@ async def test_the_loop_publishes_records_and_raises_the_cf_alarm(twin):
     assert last["max_f_N"] == pytest.approx(max(c["f_N"] for c in last["contacts"]), abs=1e-6)
     assert last["sum_fx_N"] == pytest.approx(-sum(c["fx_N"] for c in last["contacts"]), abs=1e-5)
     assert last["over_limit"] and last["recording_trial"] == 5
-    assert any(m["type"] == "alarm" and m["kind"] == "cf_limit" and m["active"]
-               for m in messages)
     assert calls and all(over == (f > 1e-4) for f, over in calls)
-    # rows: every analysed frame while recording, every F/T sample (60 Hz), robot ~20 Hz
-    assert n_frames >= 20 and all(tid == 5 for tid, _, _ in recorder.frames)
+    # rows: every analysed frame while recording, every F/T sample, the robot's telemetry
+    assert all(tid == 5 for tid, _, _ in recorder.frames)
     # nothing after recording stopped but the frame already being analysed then
     assert n_frames <= len(recorder.frames) <= n_frames + 1
-    assert 120 <= len(recorder.resultant) <= 260  # 60 Hz over the ~3 s (longer when loaded)
-    assert 20 <= len(recorder.robot) <= 70  # ~20 Hz; fewer when the machine is loaded
+    ft_t = np.array([row["t_s"] for tid, row in recorder.resultant if tid == 5])
+    assert len(ft_t) >= 10 and np.allclose(np.diff(ft_t), 1 / 60)  # none lost or repeated
+    robot_t = np.array([row["t_s"] for tid, row in recorder.robot if tid == 5])
+    assert np.all(np.diff(robot_t) > 0)
     assert recorder.frames[-1][2] and set(recorder.frames[-1][2][0]) >= {"contact_id", "f_N"}
     stats = loop.stats()
     # rates are for `lumenforce bench service`, not for a test on a shared machine
@@ -118,7 +132,8 @@ async def test_a_failing_camera_is_reported_and_the_loop_recovers(twin):
     twin.start()
     loop.start()
     try:
-        messages = await _collect(hub, 1.5)
+        messages = await _collect_until(hub, lambda out: loop.frames > 5 and any(
+            m["type"] == "alarm" and m["kind"] == "device" and not m["active"] for m in out))
     finally:
         loop.close()
         twin.close()
