@@ -13,6 +13,7 @@ import cv2
 import numpy as np
 
 from lumenforce.errors import LumenForceError
+from lumenforce.io.video_writer import VideoWriteError, VideoWriter
 
 GREEN, BLUE, RED = (0, 255, 0), (255, 0, 0), (0, 0, 255)
 YELLOW, WHITE = (0, 255, 255), (255, 255, 255)
@@ -30,14 +31,14 @@ def _fixed(points: np.ndarray) -> np.ndarray:
 
 
 class OverlayWriter:
-    """mp4v video writer of annotated frames of ``size`` (H, W) at ``fps`` [1/s].
+    """H.264 video of annotated frames of ``size`` (H, W) at ``fps`` [1/s].
 
     Arrows are ``arrow_px_per_n`` px long per newton (default 0.5 * min(H, W), so 0.1 N is
     5 % of the smaller image side), capped at 0.45 * min(H, W).
     """
 
     def __init__(self, path: str | Path, fps: float, size: tuple[int, int],
-                 arrow_px_per_n: float | None = None, fourcc: str = "mp4v") -> None:
+                 arrow_px_per_n: float | None = None) -> None:
         self.path, self.size = Path(path), (int(size[0]), int(size[1]))
         if not (np.isfinite(fps) and fps > 0) or min(self.size) <= 0:
             raise OverlayError(f"{self.path}: bad overlay fps {fps!r} or size {size!r}")
@@ -46,12 +47,10 @@ class OverlayWriter:
         self._max_arrow = 0.45 * short
         self._thick = max(1, round(short / 400))
         self.frames_written = 0
-        self._writer = cv2.VideoWriter(str(self.path), cv2.VideoWriter.fourcc(*fourcc),
-                                       float(fps), (self.size[1], self.size[0]), True)
-        if not self._writer.isOpened():
-            self._writer.release()
-            raise OverlayError(f"{self.path}: cannot open a {fourcc!r} video writer "
-                               "(folder missing, not writable or codec unavailable)")
+        try:
+            self._writer = VideoWriter(self.path, float(fps), self.size, color=True)
+        except VideoWriteError as exc:
+            raise OverlayError(f"{exc} (overlay video)") from None
 
     def _check(self, name: str, array: np.ndarray) -> None:
         if array.shape[:2] != self.size:
@@ -96,14 +95,18 @@ class OverlayWriter:
               boundary_edges_mask: np.ndarray | None = None,
               contacts: Sequence[OverlayContact] = (), label: str | None = None) -> None:
         """Draw and append one frame (see :meth:`render`)."""
-        if not self._writer.isOpened():
-            raise OverlayError(f"{self.path}: overlay writer already closed")
-        self._writer.write(self.render(frame_gray, centerline_px, boundary_edges_mask,
-                                       contacts, label))
+        image = self.render(frame_gray, centerline_px, boundary_edges_mask, contacts, label)
+        try:
+            self._writer.write(image)
+        except VideoWriteError as exc:
+            raise OverlayError(str(exc)) from None
         self.frames_written += 1
 
     def close(self) -> None:
-        self._writer.release()
+        try:
+            self._writer.close()
+        except VideoWriteError as exc:
+            raise OverlayError(str(exc)) from None
 
     def __enter__(self) -> OverlayWriter:
         return self

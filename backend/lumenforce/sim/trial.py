@@ -18,6 +18,7 @@ from ..core.profiles import get_profile
 from ..core.tracking import ContactTracker
 from ..devices.sim_ft import SimulatedForceSensor
 from ..errors import LumenForceError
+from ..io.video_writer import VideoWriter
 from .camera_view import PhantomCamera
 from .navigation import GuidewireSimulator, NavigationSettings, WireState
 from .phantom import get_phantom
@@ -35,10 +36,13 @@ class TrialWriteError(LumenForceError):
 def simulate_trial(phantom_name: str, scenario_name: str, out_dir: Path, *, fps: float = 30.0,
                    insertion_mm_s: float = 15.0, rotation_deg_s: float = 90.0,
                    mm_per_px: float = 0.2, mu: float = 0.05, profile: str = "stiff-035",
-                   seed: int = 0, progress: Callable[[float], None] | None = None
+                   seed: int = 0, lossless: bool = False,
+                   progress: Callable[[int, float, float], None] | None = None
                    ) -> dict[str, Any]:
-    """Run the scenario, writing video.mp4, roadmap.png, trial.toml, resultant.csv,
-    truth_contacts.csv and truth_shapes.json into out_dir; returns a short summary."""
+    """Run the scenario, writing video.mp4 (H.264), roadmap.png, trial.toml, resultant.csv,
+    robot.csv, truth_contacts.csv and truth_shapes.json into out_dir (lossless: also
+    video_lossless.mkv, FFV1, the same frames exactly); returns a short summary.
+    progress(frames written, trial time s, insertion mm) after every simulator step."""
     phantom = get_phantom(phantom_name)
     scenario = get_scenario(scenario_name)
     material = get_profile(profile).case_fields()
@@ -61,10 +65,10 @@ def simulate_trial(phantom_name: str, scenario_name: str, out_dir: Path, *, fps:
         telemetry="robot.csv",
         header="# written by lumenforce simulate: analyse with\n"
                "#   lumenforce analyze video.mp4 --config trial.toml --out analysis\n"))
-    video = cv2.VideoWriter(str(out_dir / "video.mp4"), cv2.VideoWriter.fourcc(*"mp4v"), fps,
-                            (width, height), False)
-    if not video.isOpened():
-        raise TrialWriteError(f"{out_dir / 'video.mp4'}: cannot be opened for writing")
+    videos = [VideoWriter(out_dir / "video.mp4", fps, (height, width))]
+    if lossless:
+        videos.append(VideoWriter(out_dir / "video_lossless.mkv", fps, (height, width),
+                                  lossless=True))
     clock = {"t": 0.0, "next": 0.0, "frame": 0, "insertion": 0.0, "rotation": 0.0, "peak": 0.0}
     shapes: list[dict[str, Any]] = []
     tracker = ContactTracker()
@@ -94,12 +98,14 @@ def simulate_trial(phantom_name: str, scenario_name: str, out_dir: Path, *, fps:
                 _write_frame(state, clock["next"])
                 clock["next"] += 1.0 / fps
             if progress is not None:
-                progress(state.insertion_mm)
+                progress(clock["frame"], clock["t"], state.insertion_mm)
 
         def _write_frame(state: WireState, t_s: float) -> None:
             shape = sim.shape_world(state)
             wire = np.vstack([proximal, shape[:, 1:3]])
-            video.write(camera.frame(wire, rng))
+            image = camera.frame(wire, rng)
+            for video in videos:
+                video.write(image)
             rows = truth_contacts(sim, state, s_offset_mm=BASE_OFFSET_MM)
             rows = [r for r in rows if r["s_mm"] > 0]
             ids = tracker.update(np.array([r["s_mm"] for r in rows]),
@@ -118,7 +124,8 @@ def simulate_trial(phantom_name: str, scenario_name: str, out_dir: Path, *, fps:
                                   insertion_step_mm=insertion_mm_s / fps,
                                   rotation_step_deg=rotation_deg_s / fps)
         finally:
-            video.release()
+            for video in videos:
+                video.close()
     (out_dir / "truth_shapes.json").write_text(json.dumps(
         {"phantom": phantom_name, "scenario": scenario_name, "mm_per_px": mm_per_px,
          "base_offset_mm": BASE_OFFSET_MM, "frames": shapes}))
