@@ -110,3 +110,40 @@ def test_calibrate_writes_a_calibration_the_analysis_can_load(tmp_path):
     assert abs(mm[0] - 20.0) < 0.05 and abs(mm[1] - 30.0) < 0.05
     proc = run("calibrate", str(tmp_path / "missing.png"), "-o", str(tmp_path / "c.json"))
     assert proc.returncode == 2 and "missing.png" in proc.stderr
+
+
+def _commands(group, prefix=()):
+    """(path, command) of every leaf command under a click group (typer may vendor click:
+    a group is what has subcommands)."""
+    for name, command in group.commands.items():
+        if hasattr(command, "commands"):
+            yield from _commands(command, (*prefix, name))
+        else:
+            yield (*prefix, name), command
+
+
+def test_every_help_reads_as_whole_sentences():
+    import typer
+    from typer.testing import CliRunner
+
+    from lumenforce.cli import app
+
+    root = typer.main.get_command(app)
+    runner = CliRunner()
+    listing = runner.invoke(app, ["--help"], terminal_width=100).output
+    seen = 0
+    for path, command in _commands(root):
+        result = runner.invoke(app, [*path, "--help"], terminal_width=100)
+        assert result.exit_code == 0, (path, result.output)
+        text = result.output
+        assert "<bool>" not in text, (path, text)
+        # the docstring's paragraphs come out reflowed: each one appears with single spaces
+        flat = " ".join(text.split())
+        for paragraph in (command.help or "").split("\n\n"):
+            assert " ".join(paragraph.split()) in flat, (path, paragraph)
+        summary = command.get_short_help_str(limit=100)
+        assert not summary.endswith("..."), (path, summary)
+        seen += 1
+        if len(path) == 1:
+            assert summary in listing, (path, summary)
+    assert seen >= 15

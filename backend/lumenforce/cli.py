@@ -13,12 +13,15 @@ import typer
 
 from .errors import LumenForceError
 
-app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
+# plain click help: paragraphs reflowed to the terminal and flags without a "<bool>" value
+# (typer's rich help keeps the docstrings' line breaks)
+_PLAIN_HELP: dict[str, Any] = {"rich_markup_mode": None, "no_args_is_help": True}
+app = typer.Typer(add_completion=False, pretty_exceptions_enable=False,
                   help="LumenForce: guidewire contact forces from images with an inverse "
-                  "beam model.")
-bench_app = typer.Typer(no_args_is_help=True, help="Benchmarks (medians of repeated runs).")
+                  "beam model.", **_PLAIN_HELP)
+bench_app = typer.Typer(help="Benchmarks (medians of repeated runs).", **_PLAIN_HELP)
 app.add_typer(bench_app, name="bench")
-db_app = typer.Typer(no_args_is_help=True, help="The trial database (Alembic migrations).")
+db_app = typer.Typer(help="The trial database (Alembic migrations).", **_PLAIN_HELP)
 app.add_typer(db_app, name="db")
 
 ConfigOption = Annotated[Path | None, typer.Option(
@@ -55,7 +58,9 @@ def solve(
                                              help="Write the result here (default: stdout).")
                    ] = None,
 ) -> None:
-    """Solve a beam case: forward loads, pinned points and/or wall contacts -> forces and shape."""
+    """Solve a beam case.
+
+    Forward loads, pinned points and/or wall contacts in; forces, shape and stress out."""
     from .core.fem import solve_case
 
     result = solve_case(_read_json(case_file))
@@ -80,7 +85,9 @@ def ei_from_bending(
                                       help="EI profile: distance_from_tip_mm,ei_Nmm2,ei_std_Nmm2,"
                                       "n_trials")],
 ) -> None:
-    """EI profile from sequential three-point bending tests, EI = F S^3 / (48 delta)."""
+    """EI profile from three-point bending tests.
+
+    Sequential tests along the wire, EI = F S^3 / (48 delta) at each position."""
     from .io.profile_csv import run_ei_from_bending
 
     profile = run_ei_from_bending(test_csv, out)
@@ -100,8 +107,10 @@ def analyze(
                                                  help="Also write an annotated video.")] = None,
     fps: Annotated[float | None, typer.Option(help="Frame rate (for PNG folders).")] = None,
 ) -> None:
-    """Analyse a recorded trial: contact forces per frame -> contacts.csv, frames.csv,
-    summary.json, plots (and an overlay video)."""
+    """Contact forces of a recorded trial.
+
+    Per frame: segment, measure, solve -> contacts.csv, frames.csv, summary.json, plots (and
+    an overlay video)."""
     from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
     from .analysis.run import analyze_video
@@ -132,7 +141,9 @@ def calibrate(
     square_mm: Annotated[float, typer.Option("--square-mm", help="Square size (mm).")] = 10.0,
     out: Annotated[Path, typer.Option("-o", "--out", metavar="calib.json")] = Path("calib.json"),
 ) -> None:
-    """Camera intrinsics, distortion and the phantom-plane homography from checkerboards."""
+    """Calibrate the camera from checkerboards.
+
+    Intrinsics, distortion and the phantom-plane homography."""
     from .io.calibration_json import run_calibrate
 
     result = run_calibrate(list(images), board, square_mm, out)
@@ -153,12 +164,27 @@ def simulate(
     fps: Annotated[float, typer.Option(help="Camera frame rate.")] = 30.0,
     mu: Annotated[float, typer.Option(help="Wire-wall friction coefficient.")] = 0.05,
     seed: Annotated[int, typer.Option(help="Sensor noise seed.")] = 0,
+    lossless: Annotated[bool, typer.Option(help="Also write video_lossless.mkv (FFV1, every "
+                                           "gray level kept).")] = False,
 ) -> None:
-    """Digital twin: a scripted cannulation recorded as a trial (video, roadmap, trial.toml,
-    resultant.csv) with the simulator's ground truth."""
+    """Record a scripted cannulation on the digital twin.
+
+    A trial (video, roadmap, trial.toml, resultant.csv, robot.csv) with the simulator's
+    ground truth."""
+    from rich.progress import Progress, TextColumn, TimeElapsedColumn
+
     from .sim.trial import simulate_trial
 
-    summary = simulate_trial(phantom, scenario, out, fps=fps, mu=mu, seed=seed)
+    with Progress(TextColumn(f"simulating {scenario} in {phantom}"), TimeElapsedColumn(),
+                  TextColumn("{task.fields[state]}"), transient=False) as bar:
+        task = bar.add_task("trial", total=None, state="")
+
+        def progress(frames: int, trial_s: float, insertion_mm: float) -> None:
+            bar.update(task, state=f"{frames} frames, {trial_s:.1f} s of trial, "
+                                   f"insertion {insertion_mm:.1f} mm")
+
+        summary = simulate_trial(phantom, scenario, out, fps=fps, mu=mu, seed=seed,
+                                 lossless=lossless, progress=progress)
     reached = "reached" if summary["reached"] else "did not reach"
     typer.echo(f"{summary['frames']} frames, {summary['duration_s']:.1f} s; {reached} "
                f"{summary['target']} -> {out}", err=True)
@@ -171,8 +197,10 @@ def compare(
     match_mm: Annotated[float, typer.Option(help="Largest truth-estimate distance of a match "
                                             "(mm).")] = 3.0,
 ) -> None:
-    """Estimated contact forces against a simulated trial's ground truth: the normal-force
-    error over matched contacts and where the two force maps peak (JSON on stdout)."""
+    """Score estimated forces against a simulated truth.
+
+    The normal-force error over matched contacts and where the two force maps peak (JSON on
+    stdout)."""
     from .analysis.compare import compare_contacts, read_contacts
 
     if match_mm <= 0:
@@ -189,36 +217,27 @@ def serve(
     port: Annotated[int | None, typer.Option(help="Port (default [server] port, 8000).")
                     ] = None,
 ) -> None:
-    """The monitoring service and dashboard: live capture -> segment -> solve, trials, robot
-    jog. With no config it runs on the built-in digital twin."""
-    import uvicorn
+    """Run the monitoring service and dashboard.
 
-    from .service.app import create_app
-    from .service.auth import Role
+    Live capture -> segment -> solve, trials, robot jog. With no config it runs on the
+    built-in digital twin."""
     from .service.config import load_rig_config
-    from .service.runtime import Runtime
+    from .service.server import run_service
 
     rig = load_rig_config(config)
     if host is not None or port is not None:
         server = rig.server.model_copy(update={k: v for k, v in (("host", host), ("port", port))
                                                if v is not None})
         rig = rig.model_copy(update={"server": server})
-    runtime = Runtime(rig)
-    application = create_app(runtime)
-    devices = ", ".join(f"{name} {getattr(rig, name).driver}"
-                        for name in ("camera", "robot", "ft_sensor"))
-    typer.echo(f"LumenForce on {devices}; data in {rig.server.data_dir}", err=True)
-    typer.echo(f"dashboard (operator): {runtime.dashboard_url(Role.operator)}", err=True)
-    typer.echo(f"viewer:     {runtime.dashboard_url(Role.viewer)}", err=True)
-    typer.echo(f"researcher: {runtime.dashboard_url(Role.researcher)}", err=True)
-    uvicorn.run(application, host=rig.server.host, port=rig.server.port, workers=1,
-                log_level="warning")
+    run_service(rig, lambda line: typer.echo(line, err=True))
 
 
 @app.command()
 def doctor(config: ConfigOption = None) -> None:
-    """Check each configured device (servo models and firmware, error status, DAQ driver and
-    device, camera resolution and rate) and say what to fix; exit 1 if any is not usable."""
+    """Check each configured device and say what to fix.
+
+    Servo models and firmware, error status, DAQ driver and device, camera resolution and
+    rate; exit 1 if any is not usable."""
     from .devices.doctor import run_doctor
     from .service.config import load_rig_config
 
@@ -231,7 +250,9 @@ def db_upgrade(
     config: ConfigOption = None,
     revision: Annotated[str, typer.Argument(help="Target revision.")] = "head",
 ) -> None:
-    """Apply the migrations up to REVISION (the service also does this at start)."""
+    """Apply the migrations up to REVISION.
+
+    The service also does this at start."""
     from .service.config import load_rig_config
     from .service.storage.db import upgrade_from_config
 
@@ -272,7 +293,9 @@ def bench_solver(
                         ] = None,
     opensees: Annotated[bool, typer.Option(help="Compare with OpenSees if installed.")] = True,
 ) -> None:
-    """Median cold and warm solve times, 250 mm guidewire with 4 contacts (and pinned points)."""
+    """Median cold and warm solve times.
+
+    A 250 mm guidewire with 4 wall contacts (and pinned points); OpenSees for scale."""
     from .bench.solver import run_solver_bench
 
     run_solver_bench(repeats=repeats, elements=elements, compare_opensees=opensees,
@@ -283,7 +306,9 @@ def bench_solver(
 def bench_segment(
     repeats: Annotated[int, typer.Option(help="Frames timed (median reported).")] = 50,
 ) -> None:
-    """Median segmentation time of a 1080p frame on one core (and a plain blur for scale)."""
+    """Median segmentation time of a 1080p frame.
+
+    One core, with a plain 5x5 blur of the same frame for scale."""
     from .bench.segment import run_segment_bench
 
     run_segment_bench(repeats=repeats, echo=typer.echo)
@@ -297,8 +322,10 @@ def bench_service(
     url: Annotated[str | None, typer.Option(help="ws://.../ws/live?token=... of a running "
                                             "service (default: an in-process twin).")] = None,
 ) -> None:
-    """Frame-to-websocket latency (p50, p99) with N clients on the twin at 30 FPS, 1080p,
-    and whether the loop holds the camera rate."""
+    """Frame-to-websocket latency of the service.
+
+    p50 and p99 with N clients on the twin at 30 FPS, 1080p, and whether the loop holds the
+    camera rate."""
     from .bench.service import run_service_bench
 
     if seconds <= 0 or clients < 1 or repeats < 1:
@@ -310,7 +337,9 @@ def bench_service(
 def bench_sim(
     repeats: Annotated[int, typer.Option(help="Steps timed (median reported).")] = 30,
 ) -> None:
-    """Median simulator step plus 1080p render against the 30 FPS frame period."""
+    """Median simulator step plus 1080p render.
+
+    Against the 30 FPS frame period."""
     from .bench.sim import run_sim_bench
 
     run_sim_bench(repeats=repeats, echo=typer.echo)
@@ -321,7 +350,9 @@ def bench_noise(
     sigma_mm: Annotated[float, typer.Option(help="Point noise (standard deviation, mm).")] = 0.05,
     draws: Annotated[int, typer.Option(help="Noise draws per scene.")] = 40,
 ) -> None:
-    """Force errors of wall contacts vs pinned points on the same noisy scenes."""
+    """Wall contacts vs pinned points under noise.
+
+    Force errors of both on the same noisy scenes."""
     from .bench.noise import run_noise_bench
 
     run_noise_bench(sigma_mm, draws, echo=typer.echo)
@@ -329,7 +360,9 @@ def bench_noise(
 
 @bench_app.command("convergence")
 def bench_convergence() -> None:
-    """Inverse reactions vs element count against the independent continuum reference."""
+    """Inverse reactions vs element count.
+
+    Against the independent continuum reference."""
     from .bench.convergence import run_convergence_bench
 
     run_convergence_bench(echo=typer.echo)

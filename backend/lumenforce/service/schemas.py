@@ -208,6 +208,13 @@ class SafetyPublic(BaseModel):
 
 # -- health -------------------------------------------------------------------------------------
 
+class Liveness(BaseModel):
+    """The service answers (no token needed; send one for the details)."""
+
+    model_config = ConfigDict(extra="forbid")
+    status: Literal["ok"]
+
+
 class DevicePublic(BaseModel):
     name: str
     kind: str

@@ -1,5 +1,6 @@
 """Every protected route, table-driven: no token 401, an unknown token 401, a role without
-the permission 403, the right role gets through (any status but 401/403)."""
+the permission 403, the right role gets through (any status but 401/403). The one route
+open without a token is the liveness answer of /api/health."""
 
 import pytest
 
@@ -54,9 +55,12 @@ def test_the_table_covers_every_api_route(service):
 def test_route_auth(service, method, path, body, allowed):
     client = service.client
     no_token = client.request(method, path, json=body)
-    assert no_token.status_code == 401, no_token.text
-    assert no_token.headers["www-authenticate"] == "Bearer"
-    assert "token" in no_token.json()["detail"]
+    if (method, path) == ("GET", "/api/health"):  # liveness only, nothing about the rig
+        assert no_token.status_code == 200 and no_token.json() == {"status": "ok"}
+    else:
+        assert no_token.status_code == 401, no_token.text
+        assert no_token.headers["www-authenticate"] == "Bearer"
+        assert "token" in no_token.json()["detail"]
     unknown = client.request(method, path, json=body,
                              headers={"Authorization": "Bearer not-a-token-of-any-role"})
     assert unknown.status_code == 401

@@ -20,10 +20,15 @@ def get_runtime(request: Request) -> Runtime:
     return runtime
 
 
-def _require(allowed: frozenset[Role], what: str) -> Callable[..., Role]:
+def _require(allowed: frozenset[Role], what: str, optional: bool = False
+             ) -> Callable[..., Role | None]:
+    """A dependency giving the caller's role; 401 without a valid token (optional: None
+    when no token is sent at all), 403 for a role not in allowed."""
     def check(request: Request, credentials: Annotated[
-            HTTPAuthorizationCredentials | None, Depends(_bearer)]) -> Role:
+            HTTPAuthorizationCredentials | None, Depends(_bearer)]) -> Role | None:
         if credentials is None:
+            if optional:
+                return None
             raise HTTPException(status.HTTP_401_UNAUTHORIZED,
                                 "no token: send 'Authorization: Bearer <token>'",
                                 headers={"WWW-Authenticate": "Bearer"})
@@ -41,6 +46,7 @@ def _require(allowed: frozenset[Role], what: str) -> Callable[..., Role]:
 
 RuntimeDep = Annotated[Runtime, Depends(get_runtime)]
 Viewer = Annotated[Role, Depends(_require(VIEW, "view"))]
+MaybeViewer = Annotated[Role | None, Depends(_require(VIEW, "view", optional=True))]
 Operator = Annotated[Role, Depends(_require(OPERATE, "drive the robot, run trials or change "
                                                       "the configuration"))]
 Researcher = Annotated[Role, Depends(_require(RESEARCH, "download data or reports"))]
