@@ -19,7 +19,8 @@ from lumenforce.devices.dxl_emulator import (
 
 @pytest.fixture(autouse=True)
 def _short_latency(monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setattr(sdk_port, "LATENCY_TIMER", 6)
+    # a reply may take ~100 ms: the emulator is a thread of this process on a loaded machine
+    monkeypatch.setattr(sdk_port, "LATENCY_TIMER", 50)
 
 
 def test_ping_known_answer() -> None:
@@ -94,7 +95,7 @@ def test_watchdog_stops_the_servo(emu: DxlEmulator, port: PortHandler) -> None:
     assert ph.write4ByteTxRx(port, 1, 104, 50) == (COMM_SUCCESS, 0)
     end = time.monotonic() + 1.0
     while emu.servo(1).watchdog != -1 and time.monotonic() < end:
-        time.sleep(0.01)
+        time.sleep(0.01)  # polling with a deadline
     s = emu.servo(1)
     assert s.goal_velocity_raw == 0 and s.watchdog == -1
     assert ph.write4ByteTxRx(port, 1, 104, 50) == (COMM_SUCCESS, 4)   # Data Range until 98 := 0
@@ -125,7 +126,11 @@ def test_sync_write_and_sync_read(emu: DxlEmulator, port: PortHandler) -> None:
     sw.addParam(1, list((40).to_bytes(4, "little")))
     sw.addParam(2, list((-25 & 0xFFFFFFFF).to_bytes(4, "little")))
     assert sw.txPacket() == COMM_SUCCESS
-    time.sleep(0.05)
+    # a sync write has no status packet: wait (polling) until the emulator has taken it
+    deadline = time.monotonic() + 10.0
+    while (emu.servo(1).goal_velocity_raw, emu.servo(2).goal_velocity_raw) != (40, -25):
+        assert time.monotonic() < deadline, "the sync write did not arrive"
+        time.sleep(0.005)  # polling with a deadline
     sr = GroupSyncRead(port, ph, 128, 4)
     sr.addParam(1)
     sr.addParam(2)

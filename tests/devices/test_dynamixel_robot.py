@@ -23,15 +23,16 @@ from lumenforce.devices.protocols import (
 
 @pytest.fixture(autouse=True)
 def _short_latency(monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setattr(sdk_port, "LATENCY_TIMER", 10)
+    # a reply may take ~100 ms: the emulator is a thread of this process on a loaded machine
+    monkeypatch.setattr(sdk_port, "LATENCY_TIMER", 50)
 
 
-def wait_for(cond: Callable[[], bool], timeout_s: float = 3.0) -> bool:
+def wait_for(cond: Callable[[], bool], timeout_s: float = 10.0) -> bool:
     end = time.monotonic() + timeout_s
     while time.monotonic() < end:
         if cond():
             return True
-        time.sleep(0.01)
+        time.sleep(0.01)  # polling with a deadline
     return cond()
 
 
@@ -117,7 +118,7 @@ def test_jog_reaches_goal_registers_and_positions_integrate(
     assert wait_for(lambda: emu.servo(1).goal_velocity_raw == 50
                     and emu.servo(2).goal_velocity_raw == -66)
     t0 = robot.telemetry()
-    time.sleep(0.5)
+    assert wait_for(lambda: robot.telemetry().t_s - t0.t_s >= 0.5, 10.0)  # bus time
     t1 = robot.telemetry()
     assert t1.state == "moving"
     assert t1.insertion_mm_s == pytest.approx(50 * 0.119904, rel=1e-4)
@@ -136,7 +137,7 @@ def test_alert_faults_and_only_reboot_recovers(emu: DxlEmulator,
                                                robot: DynamixelRobot) -> None:
     robot.command_velocity(5.0, 0.0)
     assert wait_for(lambda: emu.servo(1).goal_velocity_raw != 0)
-    time.sleep(0.2)
+    assert wait_for(lambda: robot.telemetry().insertion_mm_s > 0.0)
     before = robot.telemetry().insertion_mm
     emu.raise_alert(1, 0x04)
     assert wait_for(lambda: robot.telemetry().state == "fault")

@@ -136,7 +136,7 @@ def test_runtime_runs_with_the_ft_sensor_unavailable(tmp_path) -> None:
         health = runtime.health()
         while time.monotonic() < deadline and not any(
                 a["active"] and "ft_sensor" in str(a) for a in health["alarms"]):
-            time.sleep(0.1)
+            time.sleep(0.1)  # polling with a deadline
             health = runtime.health()
         ft = [d for d in health["devices"] if d["name"] == "ft_sensor"][0]
         assert not ft["ok"] and "NI-DAQmx driver is not installed" in ft["message"]

@@ -29,7 +29,7 @@ def wait(pred, timeout_s: float = 5.0) -> bool:
     while time.monotonic() < deadline:
         if pred():
             return True
-        time.sleep(0.01)
+        time.sleep(0.01)  # polling with a deadline
     return False
 
 
@@ -49,7 +49,7 @@ def test_file_frames_timestamps_newest_only_and_looping(tmp_path) -> None:
             f = cam.grab()
             if f is not None:
                 seen.append(f)
-            time.sleep(0.002)
+            time.sleep(0.002)  # polling with a deadline
         idx = [f.index for f in seen]
         assert idx == sorted(idx) and len(set(idx)) == len(idx)  # each frame once
         assert all(b.t_s > a.t_s for a, b in zip(seen, seen[1:], strict=False))
@@ -104,7 +104,7 @@ class StoppingCapture:
         return True
 
     def read(self) -> tuple[bool, np.ndarray | None]:
-        time.sleep(0.005)
+        time.sleep(0.005)  # the stand-in camera's frame time
         if self.left <= 0:
             return False, None
         self.left -= 1

@@ -72,7 +72,7 @@ class Service:
                 return state
             if time.monotonic() > deadline:
                 pytest.fail(f"the robot did not come to rest: {state}")
-            time.sleep(0.05)
+            time.sleep(0.05)  # polling with a deadline
 
     def jog_for(self, seconds: float, insertion_mm_s: float, rotation_deg_s: float = 0.0
                 ) -> dict[str, Any]:
@@ -83,7 +83,7 @@ class Service:
         while time.monotonic() < end:
             op.post("/api/robot/jog", json={"insertion_mm_s": insertion_mm_s,
                                             "rotation_deg_s": rotation_deg_s})
-            time.sleep(0.1)
+            time.sleep(0.1)  # the dashboard's renewal cadence
         return self.settle_robot()
 
     def insertion_between(self, lo_mm: float, hi_mm: float) -> dict[str, Any]:
@@ -141,7 +141,7 @@ def _wait_up(service: Service, timeout_s: float = 90.0) -> None:
                 return
         except httpx.TransportError:
             pass
-        time.sleep(0.3)
+        time.sleep(0.3)  # polling with a deadline
     pytest.fail(f"serve did not come up in {timeout_s:g} s: {service.log_text()}")
 
 

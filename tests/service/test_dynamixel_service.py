@@ -18,7 +18,8 @@ from .api.conftest import make_runtime
 
 @pytest.fixture(autouse=True)
 def _short_latency(monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setattr(sdk_port, "LATENCY_TIMER", 10)
+    # a reply may take ~100 ms: the emulator is a thread of this process on a loaded machine
+    monkeypatch.setattr(sdk_port, "LATENCY_TIMER", 50)
 
 
 def _wait(condition, timeout_s: float) -> bool:
@@ -26,7 +27,7 @@ def _wait(condition, timeout_s: float) -> bool:
     while time.monotonic() < end:
         if condition():
             return True
-        time.sleep(0.01)
+        time.sleep(0.01)  # polling with a deadline
     return condition()
 
 

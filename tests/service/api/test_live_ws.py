@@ -47,7 +47,7 @@ def test_live_messages(service):
         assert key in robot
     t_end = time.monotonic() + 2.0
     while service.runtime.hub.clients and time.monotonic() < t_end:
-        time.sleep(0.02)
+        time.sleep(0.02)  # polling with a deadline
     assert service.runtime.hub.clients == 0  # the subscription ended with the socket
 
 
@@ -73,8 +73,12 @@ def test_estop_shows_in_robot_messages(service):
 
 
 def test_health(service):
-    time.sleep(0.5)
-    health = service.client.get("/api/health", headers=service.auth(Role.viewer)).json()
+    deadline = time.monotonic() + 30.0
+    while True:  # polling with a deadline until the loop has analysed a frame
+        health = service.client.get("/api/health", headers=service.auth(Role.viewer)).json()
+        if health["loop"]["frames"] > 0 or time.monotonic() > deadline:
+            break
+        time.sleep(0.05)  # polling with a deadline
     kinds = {d["kind"] for d in health["devices"]}
     assert kinds == {"simulated"} and len(health["devices"]) == 3
     assert health["loop"]["running"] is True and health["loop"]["frames"] > 0

@@ -18,8 +18,13 @@ def test_interrupted_trial_is_marked_at_the_next_start(tmp_path):
         trial = client.post("/api/trials", json={"target": "LCCA", "guidewire": "g",
                                                  "operator": "o"}, headers=h).json()
         client.post(f"/api/trials/{trial['id']}/start", headers=h)
-        time.sleep(1.5)  # rows committed at least once a second
-        first.recorder.flush()
+        deadline = time.monotonic() + 60.0
+        while True:  # polling until an analysed frame of the trial is committed
+            first.recorder.flush()
+            if client.get(f"/api/trials/{trial['id']}", headers=h).json()["frames"] > 0:
+                break
+            assert time.monotonic() < deadline, "no frame recorded in 60 s"
+            time.sleep(0.05)  # polling with a deadline
         token = first.tokens.token(Role.operator)
     # the app went away without stopping the trial (as after a crash)
     second = make_runtime(tmp_path)
@@ -41,7 +46,7 @@ def test_threads_end_with_the_app(tmp_path):
     runtime = make_runtime(tmp_path)
     with TestClient(create_app(runtime, frontend_dir=None)):
         assert runtime.loop.running
-    time.sleep(0.2)
+    # the app's shutdown joins its threads: none of ours is left once it returns
     left = {t.name for t in threading.enumerate() if t.is_alive()} - before
     assert not {n for n in left if n.startswith(("lumenforce", "jog"))}, left
 

@@ -5,7 +5,9 @@ import csv
 import io
 import math
 import time
+from datetime import datetime
 
+import numpy as np
 import pytest
 
 from lumenforce.analysis.outputs import CONTACT_COLUMNS, FRAME_COLUMNS
@@ -43,10 +45,15 @@ def recorded(service):
     started = client.post(f"/api/trials/{trial['id']}/start", headers=h).json()
     assert started["status"] == "recording" and started["started_at"]
     assert client.get("/api/health", headers=h).json()["recording_trial"] == trial["id"]
-    t_end = time.monotonic() + 2.0
-    while time.monotonic() < t_end:
+    start_mm = client.get("/api/robot", headers=h).json()["insertion_mm"]
+    t_start, deadline = time.monotonic(), time.monotonic() + 60.0
+    while True:  # jog in for at least 2 s and until the robot has gone 8 mm in
         client.post("/api/robot/jog", json={"insertion_mm_s": 10.0}, headers=h)
-        time.sleep(0.1)
+        moved = client.get("/api/robot", headers=h).json()["insertion_mm"] - start_mm
+        if moved > 8.0 and time.monotonic() - t_start >= 2.0:
+            break
+        assert time.monotonic() < deadline, f"the robot moved {moved:.1f} mm in 60 s"
+        time.sleep(0.1)  # the dashboard's renewal cadence
     stopped = client.post(f"/api/trials/{trial['id']}/stop", headers=h).json()
     assert stopped["status"] == "stopped"
     client.post("/api/robot/stop", headers=h)
@@ -67,14 +74,17 @@ def test_csv_columns_and_rows(service, recorded):
     header, frames = _table(service, trial_id, "frames")
     assert tuple(header[: len(FRAME_COLUMNS)]) == FRAME_COLUMNS
     assert len(frames) == recorded["frames"] > 0
-    # the camera runs at 15 FPS for ~2 s of recording: no frame is invented (a loaded machine
-    # may analyse fewer: stale frames are dropped, not queued)
-    assert 1 <= len(frames) <= 40
+    # the camera runs at 15 FPS: no frame is invented (a loaded machine may analyse fewer:
+    # stale frames are dropped, not queued)
+    recorded_s = (datetime.fromisoformat(recorded["stopped_at"])
+                  - datetime.fromisoformat(recorded["started_at"])).total_seconds()
+    assert 1 <= len(frames) <= 15.0 * recorded_s + 2
     header_c, _ = _table(service, trial_id, "contacts")
     assert tuple(header_c) == CONTACT_COLUMNS
     header_r, resultant = _table(service, trial_id, "resultant")
     assert tuple(header_r) == RESULTANT_COLUMNS
-    assert 60 <= len(resultant) <= 200  # F/T at 60 Hz for ~2 s, every sample recorded
+    t_ft = np.array([float(r[0]) for r in resultant])
+    assert len(t_ft) >= 10 and np.allclose(np.diff(t_ft), 1 / 60)  # every 60 Hz sample
     header_b, robot = _table(service, trial_id, "robot")
     assert tuple(header_b[: len(ROBOT_COLUMNS)]) == ROBOT_COLUMNS
     insertion = _floats(header_b, robot, "insertion_mm")

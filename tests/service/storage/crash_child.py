@@ -24,7 +24,7 @@ def main(url: str) -> None:
                            [{"contact_id": k, "f_N": 0.001 * frame} for k in range(2)])
         recorder.add_resultant(trial.id, {"t_s": t, "fx_N": 0.1, "fy_N": 0.0, "fz_N": 0.0})
         frame += 1
-        time.sleep(1 / 100)
+        time.sleep(1 / 100)  # the recording's 100 Hz source
 
 
 if __name__ == "__main__":

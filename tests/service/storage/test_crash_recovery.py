@@ -10,12 +10,39 @@ import sys
 import time
 from pathlib import Path
 
-from sqlalchemy import func, select
+from sqlalchemy import create_engine, func, select
+from sqlalchemy.exc import OperationalError
 
 from lumenforce.service.storage import TrialStore, open_database
 from lumenforce.service.storage.models import ContactRecord, FrameRecord
 
 CHILD = Path(__file__).with_name("crash_child.py")
+
+
+def _wait_committed(url: str, trial_id: int, child: subprocess.Popen, more_than: int,
+                    timeout_s: float = 60.0) -> None:
+    """Poll the database until it holds more than `more_than` frames of the trial and then
+    a newer commit (so a kill right after falls just after a commit)."""
+    engine = create_engine(url)
+    deadline = time.monotonic() + timeout_s
+    seen = None
+    try:
+        while True:
+            assert child.poll() is None, "the recording process ended on its own"
+            assert time.monotonic() < deadline, f"no commit of {more_than} frames in time"
+            try:
+                with engine.connect() as connection:
+                    count = connection.scalar(select(func.count()).select_from(FrameRecord)
+                                              .where(FrameRecord.trial_id == trial_id))
+            except OperationalError:  # the child is still creating the tables
+                count = 0
+            if count and count > more_than:
+                if seen is not None and count > seen:
+                    return
+                seen = count
+            time.sleep(0.01)  # polling with a deadline
+    finally:
+        engine.dispose()
 
 
 def test_sigkill_mid_recording_loses_at_most_a_second(tmp_path: Path) -> None:
@@ -27,8 +54,8 @@ def test_sigkill_mid_recording_loses_at_most_a_second(tmp_path: Path) -> None:
         line = child.stdout.readline()
         assert line.strip().isdigit(), f"child did not start: {line!r} {child.stderr}"
         trial_id = int(line)
-        time.sleep(2.5)
-        assert child.poll() is None, "the recording process ended on its own"
+        # kill right after a commit was seen with more than 50 frames (polling the file)
+        _wait_committed(url, trial_id, child, more_than=50)
         killed_at = time.time()
         os.kill(child.pid, signal.SIGKILL)
         assert child.wait(timeout=10) == -signal.SIGKILL
