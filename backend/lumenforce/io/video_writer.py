@@ -43,8 +43,9 @@ class VideoWriter:
             raise VideoWriteError(f"{self.path}: crf must be 0..51, got {crf}")
         height, width = self.size_hw
         even = height % 2 == 0 and width % 2 == 0
+        options: dict[str, str] = {}
         if lossless:
-            codec, pix_fmt, options = "ffv1", "bgr0" if color else "gray", {}
+            codec, pix_fmt = "ffv1", "bgr0" if color else "gray"
         else:  # 4:2:0 needs even sizes; 4:4:4 takes any
             codec = "libx264"
             pix_fmt = ("yuv420p" if even else "yuv444p") if color else (
@@ -59,11 +60,12 @@ class VideoWriter:
             raise VideoWriteError(f"{self.path}: cannot be opened for writing "
                                   f"({getattr(exc, 'strerror', None) or exc})") from None
         try:
-            self._stream: Any = self._container.add_stream(
+            stream: Any = self._container.add_stream(
                 codec, rate=Fraction(fps).limit_denominator(1001))
-            self._stream.width, self._stream.height = width, height
-            self._stream.pix_fmt = pix_fmt
-            self._stream.options = options
+            stream.width, stream.height = width, height
+            stream.pix_fmt = pix_fmt
+            stream.options = options
+            self._stream = stream
         except (ValueError, av.FFmpegError) as exc:
             self._container.close()
             raise VideoWriteError(f"{self.path}: {codec} with {pix_fmt} is not available "

@@ -98,7 +98,7 @@ def simulate_trial(phantom_name: str, scenario_name: str, out_dir: Path, *, fps:
                 _write_frame(state, clock["next"])
                 clock["next"] += 1.0 / fps
             if progress is not None:
-                progress(clock["frame"], clock["t"], state.insertion_mm)
+                progress(int(clock["frame"]), clock["t"], state.insertion_mm)
 
         def _write_frame(state: WireState, t_s: float) -> None:
             shape = sim.shape_world(state)
