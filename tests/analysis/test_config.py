@@ -131,8 +131,10 @@ def test_unknown_profile_lists_names(tmp_path):
 
 
 @pytest.mark.parametrize(("old", "new", "key", "reason"), [
-    ("mm_per_px = 0.2", "mm_per_px = 0", "calibration.mm_per_px", "must be > 0"),
-    ("mm_per_px = 0.2", "mm_per_px = -0.2", "calibration.mm_per_px", "must be > 0"),
+    ("mm_per_px = 0.2", "mm_per_px = 0", "calibration.mm_per_px",
+     "must be in [0.001, 10] mm/px, got 0"),
+    ("mm_per_px = 0.2", "mm_per_px = -0.2", "calibration.mm_per_px", "must be in"),
+    ("mm_per_px = 0.2", "mm_per_px = 1e-300", "calibration.mm_per_px", "got 1e-300"),
     ("mm_per_px = 0.2", "mm_per_px = nan", "calibration.mm_per_px", "finite"),
     ("mm_per_px = 0.2", 'mm_per_px = "0.2"', "calibration.mm_per_px", "must be a number"),
     ("mm_per_px = 0.2", "mm_per_px = 0.2\nhomography = [[1,0,0],[0,1,0],[0,0,1]]",
@@ -145,7 +147,9 @@ def test_unknown_profile_lists_names(tmp_path):
     ("point_px = [960, 1070]", "", "base.point_px", "field required"),
     ("point_px = [960, 1070]", "point_px = [960]", "base.point_px", "[x, y]"),
     ("point_px = [960, 1070]", 'point_px = [960, "a"]', "base.point_px[1]", "number"),
-    ("diameter_mm = 0.89", "diameter_mm = 0", "guidewire.diameter_mm", "must be > 0"),
+    ("diameter_mm = 0.89", "diameter_mm = 0", "guidewire.diameter_mm",
+     "must be in [0.1, 5] mm"),
+    ("diameter_mm = 0.89", "diameter_mm = 1e-300", "guidewire.diameter_mm", "must be in"),
     ('wire_polarity = "dark"', 'wire_polarity = "grey"', "segmentation.wire_polarity",
      "'dark'"),
     ('wire_threshold = "otsu"', "wire_threshold = 256", "segmentation.wire_threshold",
@@ -153,7 +157,13 @@ def test_unknown_profile_lists_names(tmp_path):
     ('wire_threshold = "otsu"', 'wire_threshold = "auto"', "segmentation.wire_threshold",
      "otsu"),
     ("contact_distance_px = 3.0", "contact_distance_px = -1", "segmentation.contact_distance_px",
-     "must be > 0"),
+     "must be in [0.1, 50] px, got -1"),
+    ("contact_distance_px = 3.0", "contact_distance_px = 3.0\nblur_ksize = 2001",
+     "segmentation.blur_ksize", "must be odd and in [1, 31] px, got 2001"),
+    ("contact_distance_px = 3.0", "contact_distance_px = 3.0\nwindow_half_px = 1000000.0",
+     "segmentation.window_half_px", "must be in [1, 200] px, got 1e+06"),
+    ("contact_distance_px = 3.0", "contact_distance_px = 3.0\nstep_px = 0.001",
+     "segmentation.step_px", "must be in"),
     ('roadmap = "first_frame"', 'roadmap = "nowhere.png"', "segmentation.roadmap",
      "file not found"),
     ('contact = "wall"', 'contact = "glue"', "model.contact", "'pinned'"),
@@ -181,7 +191,8 @@ def test_section_not_a_table(tmp_path):
 
 def test_exact_message_of_the_contract(tmp_path):
     msg = _error(_toml(tmp_path, calibration="mm_per_px = -1"))
-    assert msg == f"{tmp_path / 'trial.toml'}: calibration.mm_per_px: must be > 0, got -1"
+    assert msg == (f"{tmp_path / 'trial.toml'}: calibration.mm_per_px: must be in "
+                   "[0.001, 10] mm/px, got -1")
 
 
 def test_invalid_toml_reports_line_and_column(tmp_path):

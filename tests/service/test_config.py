@@ -66,7 +66,10 @@ def test_environment_overrides_the_file(tmp_path):
 @pytest.mark.parametrize(("text", "message"), [
     ('[server]\nport = "abc"\n', "server.port"),
     ("[server]\nport = 70000\n", "server.port: must be <= 65535"),
-    ("[safety]\ncf_limit_N = -1\n", "safety.cf_limit_N: must be > 0"),
+    ("[safety]\ncf_limit_N = -1\n", r"safety.cf_limit_N: must be in \[0.001, 10\] N"),
+    ("[safety]\ncf_limit_N = 1e-300\n", "safety.cf_limit_N: must be in"),
+    ("[safety]\nmonitor_timeout_s = 60\n", r"safety.monitor_timeout_s: must be in \[0.05, 5\] s"),
+    ("[robot]\nmax_insertion_mm_s = 1e9\n", "robot.max_insertion_mm_s: must be in"),
     ('[camera]\ndriver = "usb"\n', "camera.driver"),
     ('[calibration]\nmm_per_px = 0.2\nhomography = [[1,0,0],[0,1,0],[0,0,1]]\n',
      "exactly one of"),

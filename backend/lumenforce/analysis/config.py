@@ -12,7 +12,7 @@ import tomllib
 from collections.abc import Mapping
 from dataclasses import fields as dc_fields
 from pathlib import Path
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
 import numpy as np
 from pydantic import (
@@ -26,8 +26,9 @@ from pydantic import (
     model_validator,
 )
 
+from lumenforce.bounds import Within, integral_floats_to_int
+from lumenforce.core import limits
 from lumenforce.core.calibration import Calibration
-from lumenforce.core.fem.case import MAX_ELEMENTS
 from lumenforce.core.profiles import ALIASES, PROFILES, UnknownProfileError, get_profile
 from lumenforce.core.segmentation.types import SegmentationParams
 from lumenforce.errors import LumenForceError
@@ -35,6 +36,10 @@ from lumenforce.io.calibration_json import load_calibration
 from lumenforce.io.profile_csv import read_ei_profile_csv
 
 _SEG = SegmentationParams()
+MAX_LIVE_ELEMENTS = 2000  # a frame's solve stays bounded (the default 100 is exact to 1e-5)
+OddKernelPx = Literal[1, 3, 5, 7, 9, 11, 13, 15, 17, 19, 21, 23, 25, 27, 29, 31]
+"""A Gaussian kernel size: odd, within core.limits.BLUR_KSIZE_PX (listed, so that the JSON
+schema says exactly what is allowed)."""
 
 
 class TrialConfigError(LumenForceError, ValueError):
@@ -63,11 +68,16 @@ def _resolve(value: Any, info: ValidationInfo, what: str) -> Path:
 class _Section(BaseModel):
     model_config = ConfigDict(strict=True, allow_inf_nan=False, extra="allow", frozen=True)
 
+    @field_validator("*", mode="before")
+    @classmethod
+    def _integral(cls, value: Any, info: ValidationInfo) -> Any:
+        return integral_floats_to_int(cls, info.field_name, value)
+
 
 class CalibrationConfig(_Section):
     """Pixel -> mm mapping: exactly one of a scale [mm/px], a 3x3 homography or a file."""
 
-    mm_per_px: float | None = Field(default=None, gt=0)
+    mm_per_px: Annotated[float | None, Within(limits.MM_PER_PX)] = None
     homography: list[list[float]] | None = None
     file: Path | None = None
 
@@ -126,7 +136,7 @@ class CalibrationConfig(_Section):
 class BaseConfig(_Section):
     """Where the modelled window starts: pixel [x, y] (x right, y down)."""
 
-    point_px: list[float]
+    point_px: list[Annotated[float, Within(limits.IMAGE_PX)]]
 
     @field_validator("point_px", mode="before")
     @classmethod
@@ -142,8 +152,8 @@ class GuidewireConfig(_Section):
     A built-in name wins over a file of the same name; a CSV ``profile`` is stored resolved.
     """
 
-    profile: str
-    diameter_mm: float = Field(default=0.89, gt=0)
+    profile: str = Field(min_length=1, max_length=1000)
+    diameter_mm: Annotated[float, Within(limits.DIAMETER_MM)] = 0.89
     _csv_path: Path | None = PrivateAttr(None)
     _ei_table: list[list[float]] | None = PrivateAttr(None)
 
@@ -190,19 +200,20 @@ class SegmentationConfig(_Section):
     """Segmentation settings; the tuning keys default to :class:`SegmentationParams`."""
 
     wire_polarity: Literal["dark", "bright"] = "dark"
-    wire_threshold: Literal["otsu"] | int = "otsu"
-    contact_distance_px: float = Field(default=_SEG.contact_distance_px, gt=0)
+    wire_threshold: Literal["otsu"] | Annotated[int, Field(ge=0, le=255)] = "otsu"
+    contact_distance_px: Annotated[float, Within(limits.CONTACT_DISTANCE_PX)] = \
+        _SEG.contact_distance_px
     roadmap: Literal["first_frame"] | Path = "first_frame"
-    blur_ksize: int = Field(default=_SEG.blur_ksize, ge=1)
+    blur_ksize: OddKernelPx = _SEG.blur_ksize  # type: ignore[assignment]
     canny_aperture: Literal[3, 5, 7] = _SEG.canny_aperture  # type: ignore[assignment]
-    canny_ratio: float = Field(default=_SEG.canny_ratio, gt=1)
-    canny_high: float | None = Field(default=_SEG.canny_high, gt=0)
-    morph_kernel_px: int = Field(default=_SEG.morph_kernel_px, ge=0)
-    step_px: float = Field(default=_SEG.step_px, gt=0)
-    window_half_px: float = Field(default=_SEG.window_half_px, gt=0)
-    min_run_px: int = Field(default=_SEG.min_run_px, ge=1)
-    max_gap_steps: int = Field(default=_SEG.max_gap_steps, ge=0)
-    base_fit_px: float = Field(default=_SEG.base_fit_px, gt=0)
+    canny_ratio: Annotated[float, Within(limits.CANNY_RATIO)] = _SEG.canny_ratio
+    canny_high: Annotated[float | None, Within(limits.CANNY_HIGH)] = _SEG.canny_high
+    morph_kernel_px: Annotated[int, Within(limits.MORPH_KERNEL_PX)] = _SEG.morph_kernel_px
+    step_px: Annotated[float, Within(limits.STEP_PX)] = _SEG.step_px
+    window_half_px: Annotated[float, Within(limits.WINDOW_HALF_PX)] = _SEG.window_half_px
+    min_run_px: Annotated[int, Within(limits.MIN_RUN_PX)] = _SEG.min_run_px
+    max_gap_steps: Annotated[int, Within(limits.MAX_GAP_STEPS)] = _SEG.max_gap_steps
+    base_fit_px: Annotated[float, Within(limits.BASE_FIT_PX)] = _SEG.base_fit_px
 
     @field_validator("wire_threshold", mode="before")
     @classmethod
@@ -216,11 +227,12 @@ class SegmentationConfig(_Section):
     def _roadmap(cls, v: Any, info: ValidationInfo) -> Any:
         return v if v == "first_frame" else _resolve(v, info, "\"first_frame\" or an image path")
 
-    @field_validator("blur_ksize")
+    @field_validator("blur_ksize", mode="before")
     @classmethod
-    def _odd(cls, v: int) -> int:
-        if v % 2 == 0:
-            raise ValueError(f"must be odd, got {v}")
+    def _odd(cls, v: Any) -> Any:
+        if isinstance(v, bool) or (type(v) is int and not (
+                v % 2 == 1 and limits.BLUR_KSIZE_PX.contains(v))):
+            raise ValueError(f"must be odd and in {limits.BLUR_KSIZE_PX.describe()}, got {v}")
         return v
 
     def params(self) -> SegmentationParams:
@@ -233,7 +245,7 @@ class ModelConfig(_Section):
     """Contact model: "wall" (unilateral wall contacts) or "pinned" (the paper's method)."""
 
     contact: Literal["wall", "pinned"] = "wall"
-    elements: int | None = Field(default=None, ge=1, le=MAX_ELEMENTS)
+    elements: int | None = Field(default=None, ge=1, le=MAX_LIVE_ELEMENTS)
 
 
 class RobotConfig(_Section):
@@ -251,7 +263,7 @@ class RobotConfig(_Section):
 class VideoConfig(_Section):
     """Optional frame rate [1/s] for a PNG folder (or a video that reports none)."""
 
-    fps: float | None = Field(default=None, gt=0)
+    fps: Annotated[float | None, Within(limits.CAMERA_FPS)] = None
 
 
 class TrialConfig(_Section):

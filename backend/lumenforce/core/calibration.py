@@ -10,6 +10,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from lumenforce.core import limits
 from lumenforce.errors import LumenForceError
 
 _UNDISTORT_CRITERIA = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 100, 1e-10)
@@ -78,7 +79,12 @@ class Calibration:
         h = _array("homography", self.homography, (3, 3))
         if np.linalg.cond(h) > 1e15:
             raise CalibrationError("homography: singular matrix, cannot map pixels to mm")
-        object.__setattr__(self, "homography", h / h[2, 2] if h[2, 2] else h)
+        with np.errstate(all="ignore"):  # a wild matrix overflows: refused below, not warned
+            normalised = h / h[2, 2] if h[2, 2] else h
+        if not np.all(np.isfinite(normalised)):
+            raise CalibrationError("homography: its entries overflow when normalised to "
+                                   "h[2][2] = 1; not a camera-to-plane mapping")
+        object.__setattr__(self, "homography", normalised)
         if (self.camera_matrix is None) != (self.dist_coeffs is None):
             raise CalibrationError("camera_matrix and dist_coeffs must be given together")
         if self.camera_matrix is not None:
@@ -98,6 +104,11 @@ class Calibration:
                 raise CalibrationError(f"image_size: expected positive (width, height), "
                                        f"got {self.image_size}")
             object.__setattr__(self, "image_size", size)
+        with np.errstate(all="ignore"):
+            scale = self.mm_per_px_nominal
+        if not (np.isfinite(scale) and limits.MM_PER_PX.contains(scale)):
+            raise CalibrationError(f"homography: its scale is {scale:.3g} mm/px, outside "
+                                   f"{limits.MM_PER_PX.describe()}")
         for a in (self.homography, self.camera_matrix, self.dist_coeffs):
             if a is not None:
                 a.setflags(write=False)

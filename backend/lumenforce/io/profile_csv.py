@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from lumenforce.core import limits
 from lumenforce.core.bending import BendingProfile, BendingTests, ei_from_bending
 from lumenforce.errors import LumenForceError
 
@@ -120,7 +121,8 @@ def read_ei_profile_csv(path: StrPath) -> list[list[float]]:
     """Read an EI profile -> [[distance_from_tip_mm, EI_Nmm2], ...] sorted by distance.
 
     Needs columns ``distance_from_tip_mm`` and ``ei_Nmm2`` (case-insensitive, so ``EI_Nmm2``
-    works); others are ignored. Validates distance >= 0, EI > 0, no duplicate distances.
+    works); others are ignored. Validates distance >= 0, EI > 0, both within their physical
+    bounds (core.limits), no duplicate distances.
     """
     dcol, ecol = EI_COLUMNS[0], EI_COLUMNS[1]
     header, rows = _read_table(path, (dcol, ecol))
@@ -132,6 +134,11 @@ def read_ei_profile_csv(path: StrPath) -> list[list[float]]:
             raise CsvFormatError(path, line, dcol, f"negative distance from tip: {d!r}")
         if ei <= 0:
             raise CsvFormatError(path, line, ecol, f"EI must be > 0, got {ei!r}")
+        for value, col, bound in ((d, dcol, limits.DISTANCE_FROM_TIP_MM),
+                                  (ei, ecol, limits.EI_NMM2)):
+            if not bound.contains(value):
+                raise CsvFormatError(path, line, col,
+                                     f"must be in {bound.describe()}, got {value!r}")
         table.append((d, ei, line))
     table.sort(key=lambda r: r[0])
     for (d0, _, l0), (d1, _, l1) in zip(table, table[1:], strict=False):

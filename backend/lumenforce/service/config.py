@@ -13,7 +13,7 @@ from __future__ import annotations
 import os
 import tomllib
 from pathlib import Path
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
@@ -27,6 +27,8 @@ from lumenforce.analysis.config import (
     describe_validation_error,
     read_toml,
 )
+from lumenforce.bounds import Within
+from lumenforce.core import limits
 
 ENV_PREFIX = "LUMENFORCE_"
 TARGETS = ("RCCA", "RSA", "LCCA", "LSA", "other")
@@ -48,7 +50,7 @@ class ServerConfig(_Section):
     port: int = Field(default=8000, ge=0, le=65535)
     data_dir: Path = Path("./lumenforce-data")
     database_url: str = ""
-    max_upload_bytes: int = Field(default=1_000_000, gt=0)
+    max_upload_bytes: int = Field(default=1_000_000, gt=0, le=1_000_000_000)
 
 
 class CameraConfig(_Section):
@@ -57,9 +59,9 @@ class CameraConfig(_Section):
 
     driver: Literal["simulated", "opencv"] = "simulated"
     source: int | str = 0
-    fps: float = Field(default=30.0, gt=0, le=240)
-    width: int | None = Field(default=None, gt=0)
-    height: int | None = Field(default=None, gt=0)
+    fps: Annotated[float, Within(limits.CAMERA_FPS)] = 30.0
+    width: int | None = Field(default=None, gt=0, le=20000)
+    height: int | None = Field(default=None, gt=0, le=20000)
 
 
 class RobotSection(_Section):
@@ -72,11 +74,11 @@ class RobotSection(_Section):
     baudrate: int = Field(default=57600, gt=0)
     insertion_id: int = Field(default=1, ge=0, le=252)
     rotation_id: int = Field(default=2, ge=0, le=252)
-    wheel_diameter_mm: float = Field(default=10.0, gt=0)
-    gantry_ratio: float = Field(default=1.0, gt=0)
-    max_insertion_mm_s: float = Field(default=20.0, gt=0)
-    max_rotation_deg_s: float = Field(default=180.0, gt=0)
-    insertion_max_mm: float = Field(default=400.0, gt=0)
+    wheel_diameter_mm: float = Field(default=10.0, ge=1, le=200)
+    gantry_ratio: float = Field(default=1.0, ge=0.01, le=100)
+    max_insertion_mm_s: Annotated[float, Within(limits.SPEED_MM_S), Field(gt=0)] = 20.0
+    max_rotation_deg_s: Annotated[float, Within(limits.ROTATION_DEG_S), Field(gt=0)] = 180.0
+    insertion_max_mm: Annotated[float, Within(limits.INSERTION_TRAVEL_MM)] = 400.0
 
 
 class FTSensorSection(_Section):
@@ -92,18 +94,21 @@ class SimulationConfig(_Section):
     """The digital twin: phantom, wire-wall friction, wire profile and camera scale."""
 
     phantom: str = "aortic-arch"
-    mu: float = Field(default=0.05, ge=0, le=1)
+    mu: Annotated[float, Within(limits.FRICTION_MU)] = 0.05
     profile: str = "stiff-035"
-    mm_per_px: float = Field(default=0.2, gt=0)
+    mm_per_px: Annotated[float, Within(limits.MM_PER_PX)] = 0.2
     seed: int = 0
 
 
 class SafetyConfig(_Section):
     """cf_limit_N: the contact-force alarm threshold; stop_on_limit: above it, insertion stops
-    and only retraction is accepted until the force falls below the limit."""
+    and only retraction is accepted until the force falls below the limit. monitor_timeout_s:
+    with no analysed frame published for this long the robot is stopped and insertion refused
+    until frames flow again (the forces are not being watched)."""
 
-    cf_limit_N: float = Field(default=0.3, gt=0)
+    cf_limit_N: Annotated[float, Within(limits.CF_LIMIT_N)] = 0.3
     stop_on_limit: bool = True
+    monitor_timeout_s: Annotated[float, Within(limits.MONITOR_TIMEOUT_S)] = 0.5
 
 
 class AuthConfig(_Section):
@@ -123,8 +128,8 @@ class LiveConfig(_Section):
     jpeg_rate_hz: float = Field(default=5.0, ge=0, le=60)
     jpeg_width_px: int = Field(default=640, ge=64, le=3840)
     jpeg_quality: int = Field(default=70, ge=10, le=100)
-    centerline_step_mm: float = Field(default=1.0, gt=0)
-    cf_map_bin_mm: float = Field(default=1.0, gt=0)
+    centerline_step_mm: float = Field(default=1.0, ge=0.05, le=50)
+    cf_map_bin_mm: float = Field(default=1.0, ge=0.05, le=50)
     cf_map_rate_hz: float = Field(default=2.0, gt=0, le=30)
 
 

@@ -10,6 +10,8 @@ from typing import Any
 import numpy as np
 
 from ...errors import CaseError
+from .. import limits
+from ..limits import Bound
 
 NITINOL_E_MPA = 4.0e4  # N/mm^2; nitinol core, mid-range of the austenite/martensite moduli
 DEFAULT_DIAMETER_MM = 0.89  # 0.035 inch guidewire
@@ -46,7 +48,8 @@ def _is_number(value: Any) -> bool:
     return isinstance(value, numbers.Real) and not isinstance(value, bool | np.bool_)
 
 
-def _number(value: Any, field: str, *, positive: bool = False, allow_zero: bool = True) -> float:
+def _number(value: Any, field: str, *, positive: bool = False, allow_zero: bool = True,
+            bound: Bound | None = None) -> float:
     if not _is_number(value):
         raise CaseError(field, f"must be a number, got {type(value).__name__} {value!r}")
     x = float(value)
@@ -54,10 +57,17 @@ def _number(value: Any, field: str, *, positive: bool = False, allow_zero: bool 
         raise CaseError(field, f"must be finite, got {value!r}")
     if positive and (x < 0 or (x == 0 and not allow_zero)):
         raise CaseError(field, f"must be > 0, got {value!r}")
+    if bound is not None:
+        _check_bound(x, field, bound)
     return x
 
 
-def _table(value: Any, field: str, *, positive_values: bool) -> np.ndarray:
+def _check_bound(x: float, field: str, bound: Bound) -> None:
+    if not bound.contains(x):
+        raise CaseError(field, f"must be in {bound.describe()}, got {x:g}")
+
+
+def _table(value: Any, field: str, *, positive_values: bool, bound: Bound) -> np.ndarray:
     """A [[distance_from_tip_mm, value], ...] table, validated and sorted by distance.
     (Plain Python: for the few rows of a profile it is several times faster than numpy.)"""
     if not isinstance(value, list | tuple) or len(value) == 0:
@@ -72,6 +82,8 @@ def _table(value: Any, field: str, *, positive_values: bool) -> np.ndarray:
             raise CaseError(f"{field}[{i}][0]", f"distance from the tip must be >= 0, got {d}")
         if positive_values and v <= 0:
             raise CaseError(f"{field}[{i}][1]", f"EI must be > 0 N*mm^2, got {v}")
+        _check_bound(d, f"{field}[{i}][0]", limits.DISTANCE_FROM_TIP_MM)
+        _check_bound(v, f"{field}[{i}][1]", bound)
         rows.append((d, v))
     rows.sort(key=lambda r: r[0])
     for a, b in zip(rows, rows[1:], strict=False):
@@ -91,6 +103,10 @@ def _explain_row_error(value: Any, field: str) -> None:
     raise CaseError(field, "must be a list of [distance_from_tip_mm, value] number pairs")
 
 
+_POINT_BOUNDS = {"fx_N": limits.POINT_FORCE_N, "fy_N": limits.POINT_FORCE_N,
+                 "x_mm": limits.COORDINATE_MM, "y_mm": limits.COORDINATE_MM}
+
+
 def _points(value: Any, field: str, keys: tuple[str, ...], length_mm: float) -> np.ndarray:
     if value is None:
         return np.zeros((0, len(keys)))
@@ -107,6 +123,8 @@ def _points(value: Any, field: str, keys: tuple[str, ...], length_mm: float) -> 
         for k, v in zip(keys, row, strict=True):
             if not (_is_number(v) and math.isfinite(v)):
                 _number(v, f"{field}[{i}].{k}")
+            if k in _POINT_BOUNDS:
+                _check_bound(float(v), f"{field}[{i}].{k}", _POINT_BOUNDS[k])
         if not 0.0 < row[0] <= length_mm:
             raise CaseError(f"{field}[{i}].s_mm", f"must lie in (0, length_mm={length_mm}], "
                             f"got {row[0]}")
@@ -140,7 +158,8 @@ def parse_case(case: Any) -> BeamCase:
         raise CaseError("length_mm", "is required")
     if "ei_profile" not in case:
         raise CaseError("ei_profile", "is required")
-    length = _number(case["length_mm"], "length_mm", positive=True, allow_zero=False)
+    length = _number(case["length_mm"], "length_mm", positive=True, allow_zero=False,
+                     bound=limits.WIRE_LENGTH_MM)
     elements = case.get("elements", DEFAULT_ELEMENTS)
     if elements is None:
         elements = DEFAULT_ELEMENTS
@@ -150,15 +169,17 @@ def parse_case(case: Any) -> BeamCase:
             1 <= elements <= MAX_ELEMENTS):
         raise CaseError("elements", f"must be an integer in [1, {MAX_ELEMENTS}], got {elements!r}")
     diameter = _number(case.get("diameter_mm", DEFAULT_DIAMETER_MM), "diameter_mm",
-                       positive=True, allow_zero=False)
+                       positive=True, allow_zero=False, bound=limits.DIAMETER_MM)
     ea_default = NITINOL_E_MPA * math.pi * diameter**2 / 4.0
     ea = case.get("ea_N")
-    ea = ea_default if ea is None else _number(ea, "ea_N", positive=True, allow_zero=False)
+    ea = ea_default if ea is None else _number(ea, "ea_N", positive=True, allow_zero=False,
+                                               bound=limits.EA_N)
     kga = case.get("kga_N")
     if kga is not None:
-        kga = _number(kga, "kga_N", positive=True, allow_zero=False)
+        kga = _number(kga, "kga_N", positive=True, allow_zero=False, bound=limits.KGA_N)
     rest = case.get("rest_curvature")
-    rest_table = None if rest is None else _table(rest, "rest_curvature", positive_values=False)
+    rest_table = None if rest is None else _table(rest, "rest_curvature", positive_values=False,
+                                                  bound=limits.REST_CURVATURE_PER_MM)
     contacts = _points(case.get("contacts"), "contacts", ("s_mm", "x_mm", "y_mm", "nx", "ny"),
                        length)
     norms = np.hypot(contacts[:, 3], contacts[:, 4])
@@ -172,7 +193,8 @@ def parse_case(case: Any) -> BeamCase:
     return BeamCase(
         length_mm=length,
         elements=int(elements),
-        ei_profile=_table(case["ei_profile"], "ei_profile", positive_values=True),
+        ei_profile=_table(case["ei_profile"], "ei_profile", positive_values=True,
+                          bound=limits.EI_NMM2),
         ea_n=ea,
         kga_n=kga,
         diameter_mm=diameter,
