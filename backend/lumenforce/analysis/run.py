@@ -71,7 +71,13 @@ def analyze_video(video: Path, config_path: Path, out_dir: Path, overlay: Path |
         warn(f"roadmap {roadmap_source} shows a wire ({int((analyzer.roadmap_wire > 0).sum())}"
              " px): its outline is left out of the vessel boundary, and walls it touches there "
              "are not seen; give an empty-vessel image as [segmentation] roadmap")
-    out_dir.mkdir(parents=True, exist_ok=True)
+    if out_dir.exists() and not out_dir.is_dir():
+        raise AnalysisError(f"--out {out_dir}: exists and is not a folder")
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise AnalysisError(f"--out {out_dir}: cannot be created ({exc.strerror or exc})"
+                            ) from None
     per_frame: dict[str, list[float]] = {k: [] for k in (
         "t_s", "max_f_N", "length_mm", "deflection_mm", "shape_rmse_mm", "shape_maxe_mm")}
     contact_rows: list[dict[str, Any]] = []
@@ -112,9 +118,16 @@ def analyze_video(video: Path, config_path: Path, out_dir: Path, overlay: Path |
                 progress(count, frames.frame_count)
     if writer is not None:
         writer.close()
+    declared = frames.frame_count
+    extra: dict[str, Any] = {"frames_declared": declared, "frames_decoded": count}
+    if declared is not None and count < declared and failure is None:
+        warn(f"{video}: only {count} of the {declared} frames the file declares could be "
+             "decoded (a truncated or damaged video): the trial's end is missing")
+        extra["truncated"] = True
     summary = write_summary(out_dir / "summary.json", per_frame["t_s"], per_frame["max_f_N"],
                             per_frame["length_mm"], per_frame["deflection_mm"],
-                            per_frame["shape_rmse_mm"], per_frame["shape_maxe_mm"], frames.fps)
+                            per_frame["shape_rmse_mm"], per_frame["shape_maxe_mm"], frames.fps,
+                            extra)
     _plots(out_dir, contact_rows, analyzer)
     if failure is not None:
         raise failure
