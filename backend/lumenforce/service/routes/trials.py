@@ -3,12 +3,14 @@ per-target report (the paper's Table I)."""
 
 from __future__ import annotations
 
+import tempfile
 from collections.abc import Iterator
 from dataclasses import asdict
-from typing import Annotated, Any, Literal
+from typing import IO, Annotated, Any, Literal
 
 from fastapi import APIRouter, Path, status
 from fastapi.responses import StreamingResponse
+from sqlalchemy.exc import SQLAlchemyError
 
 from lumenforce.service.routes.deps import Operator, Researcher, RuntimeDep, Viewer
 from lumenforce.service.schemas import (
@@ -18,6 +20,7 @@ from lumenforce.service.schemas import (
     TrialPublic,
     TrialSummary,
 )
+from lumenforce.service.storage.errors import StorageError, UploadStorageError
 
 router = APIRouter(prefix="/api", tags=["trials"],
                    responses={401: {"model": Problem}, 403: {"model": Problem}})
@@ -81,16 +84,41 @@ def trial_summary(trial_id: TrialId, runtime: RuntimeDep, _: Viewer) -> TrialSum
     return TrialSummary.model_validate(runtime.store.summary(trial_id))
 
 
-def _lines(lines: Iterator[str]) -> Iterator[str]:
-    for line in lines:
-        yield line if line.endswith("\n") else line + "\n"
+SPOOL_IN_MEMORY_BYTES = 16 * 1024 * 1024  # larger CSVs are spooled to a temporary file
+
+
+def _chunks(spool: IO[bytes], size: int = 256 * 1024) -> Iterator[bytes]:
+    try:
+        while chunk := spool.read(size):
+            yield chunk
+    finally:
+        spool.close()
 
 
 def _csv(runtime: RuntimeDep, trial_id: int, table: Table) -> StreamingResponse:
-    lines = runtime.store.csv_lines(trial_id, table)  # checks the trial before streaming
+    """The whole CSV is written out first (a worker thread; 0.5 s for a 10-minute trial), so
+    that a database that fails half way is a 503 naming the cause, never a 200 that stops
+    in the middle of the table."""
+    lines = runtime.store.csv_lines(trial_id, table)  # checks the trial first
+    spool = tempfile.SpooledTemporaryFile(max_size=SPOOL_IN_MEMORY_BYTES)  # noqa: SIM115
+    try:
+        try:
+            for line in lines:
+                spool.write((line if line.endswith("\n") else line + "\n").encode())
+        except SQLAlchemyError as exc:
+            raise StorageError(f"trial {trial_id}: {table}.csv cannot be read from the "
+                               f"database ({type(exc).__name__}: {exc})") from None
+        except OSError as exc:
+            raise UploadStorageError.of(exc, f"trial {trial_id}: {table}.csv") from None
+        size = spool.tell()
+        spool.seek(0)
+    except BaseException:
+        spool.close()
+        raise
     return StreamingResponse(
-        _lines(lines), media_type="text/csv",
-        headers={"Content-Disposition": f'attachment; filename="trial-{trial_id}-{table}.csv"'})
+        _chunks(spool), media_type="text/csv",
+        headers={"Content-Disposition": f'attachment; filename="trial-{trial_id}-{table}.csv"',
+                 "Content-Length": str(size)})
 
 
 _CSV: Responses = {200: {"content": {"text/csv": {}}, "description": "CSV, header first"},

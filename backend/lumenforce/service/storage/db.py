@@ -8,6 +8,7 @@ the Alembic scripts in the repository's top-level ``migrations/`` folder, driven
 
 from __future__ import annotations
 
+import os
 import sqlite3
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -70,8 +71,11 @@ def make_engine(url: str | URL, **kwargs: Any) -> Engine:
         path = Path(database).expanduser()
         try:
             path.parent.mkdir(parents=True, exist_ok=True)
+            # owner-only, like tokens.json (SQLite gives its -wal and -shm files the same mode)
+            os.close(os.open(path, os.O_RDWR | os.O_CREAT, 0o600))
+            os.chmod(path, 0o600)
         except OSError as exc:
-            raise StorageError(f"database {path}: cannot create its folder "
+            raise StorageError(f"database {path}: cannot be opened for writing "
                                f"({exc.strerror or exc})") from None
         kwargs.setdefault("connect_args", {"timeout": SQLITE_BUSY_TIMEOUT_MS / 1000})
     engine = create_engine(parsed, **kwargs)
@@ -149,10 +153,32 @@ def head_revision() -> str | None:
     return ScriptDirectory.from_config(_alembic_config()).get_current_head()
 
 
+def check_integrity(engine: Engine) -> None:
+    """SQLite: PRAGMA quick_check (pages, indexes; a few ms per MB); StorageError naming the
+    file and what is wrong when it is damaged or not a database. Other backends check
+    themselves."""
+    if engine.url.get_backend_name() != "sqlite" or not engine.url.database:
+        return
+    where = engine.url.database
+    try:
+        with engine.connect() as connection:
+            problems = [str(row[0]) for row in connection.exec_driver_sql(
+                "PRAGMA quick_check").fetchall()]
+    except (SQLAlchemyError, sqlite3.Error) as exc:
+        cause = getattr(exc, "orig", None) or exc
+        raise StorageError(f"database {where}: cannot be read ({cause}); move it away to "
+                           "start with an empty one, or restore a backup") from None
+    if problems != ["ok"]:
+        raise StorageError(f"database {where} is damaged (PRAGMA quick_check: "
+                           f"{'; '.join(problems[:3])}); restore a backup or move it away")
+
+
 def open_database(url: str | URL) -> Engine:
-    """An engine on ``url`` with the schema migrated to head (what the service runs at start)."""
+    """An engine on ``url``, checked (SQLite's quick_check) and with the schema migrated to
+    head: what the service runs at start."""
     engine = make_engine(url)
     try:
+        check_integrity(engine)
         upgrade(engine)
     except BaseException:
         engine.dispose()

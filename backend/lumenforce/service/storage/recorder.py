@@ -2,10 +2,17 @@
 
 Adds are cheap and thread-safe (the analysis worker and the device threads call them); every
 ``flush_s`` the thread commits everything pending in ONE transaction, so data is on disk at
-least once a second with the default 0.5 s. Rows are never dropped: when a commit fails they
-stay queued, in order, the error is counted and shown by `health()`, and the next commit
-retries. The one exception are rows of a trial that no longer exists (deleted while its last
-rows were queued): they are discarded and counted as ``orphaned``.
+least once a second with the default 0.5 s. When a commit fails the rows stay queued, in
+order, the error is counted and shown by `health()`, and the next commit retries. Rows of a
+trial that no longer exists (deleted while its last rows were queued) are discarded and
+counted as ``orphaned``.
+
+The queue is bounded (``max_pending_rows``, default 500,000: about 40 minutes of a recording
+trial; a few hundred MB). When the database stays unavailable that long, rows are dropped by
+a stated policy, the least important first: the oldest queued F/T samples, then the oldest
+robot samples, then the oldest frames with their contacts. Drops are counted per kind in
+`health()` (the service raises its storage alarm). A trial stopped while the database fails
+is stopped by the same commit as its last rows (`stop_trial_when_committed`).
 """
 
 from __future__ import annotations
@@ -15,9 +22,10 @@ import numbers
 import threading
 import time
 from collections.abc import Callable, Iterable, Mapping
+from datetime import UTC, datetime
 from typing import Any
 
-from sqlalchemy import Engine, Table, insert, select
+from sqlalchemy import Engine, Table, insert, select, update
 from sqlalchemy.exc import IntegrityError
 
 from .errors import StorageError
@@ -36,6 +44,8 @@ def _columns(model: type[Base]) -> tuple[tuple[str, ...], tuple[str, ...]]:
 
 
 _COLUMNS = {kind: _columns(model) for kind, model in _KINDS.items()}
+_DROP_ORDER = ("resultants", "robot", "frames")  # the least important first (frames take
+# their contacts with them)
 
 
 def _cell(value: Any) -> Any:
@@ -81,10 +91,16 @@ class Recorder:
     """
 
     def __init__(self, engine: Engine, flush_s: float = 0.5,
-                 clock: Callable[[], float] = time.monotonic) -> None:
+                 clock: Callable[[], float] = time.monotonic,
+                 max_pending_rows: int = 500_000) -> None:
         if not flush_s > 0:
             raise ValueError(f"flush_s: {flush_s} is not a positive number of seconds")
+        if max_pending_rows < 10:
+            raise ValueError(f"max_pending_rows: {max_pending_rows} must be >= 10")
         self.engine, self.flush_s, self._clock = engine, float(flush_s), clock
+        self.max_pending_rows = int(max_pending_rows)
+        self._dropped = dict.fromkeys(_KINDS, 0)
+        self._stops: list[tuple[int, datetime]] = []  # trials to mark stopped with the rows
         self._pending: dict[str, list[dict[str, Any]]] = {k: [] for k in _KINDS}
         self._oldest: float | None = None  # monotonic time of the oldest pending row
         self._oldest_batch: float | None = None  # the same for the batch being committed
@@ -111,6 +127,40 @@ class Recorder:
                 self._pending[kind].extend(items)
             if self._oldest is None:
                 self._oldest = self._clock()
+            self._bound()
+
+    def _bound(self) -> None:
+        """Drop rows by the policy of the module docstring until the queue fits, with 1 % of
+        slack so that a full queue is not trimmed on every add (caller holds _lock)."""
+        excess = sum(len(rows) for rows in self._pending.values()) - self.max_pending_rows
+        if excess <= 0:
+            return
+        excess += self.max_pending_rows // 100
+        for kind in _DROP_ORDER:
+            rows = self._pending[kind]
+            if excess <= 0 or not rows:
+                continue
+            if kind != "frames":
+                n = min(excess, len(rows))
+                del rows[:n]
+                self._dropped[kind] += n
+                excess -= n
+                continue
+            n = min(excess, len(rows))
+            gone = {(f["trial_id"], f["frame"]) for f in rows[:n]}
+            del rows[:n]
+            contacts = self._pending["contacts"]
+            kept = [c for c in contacts if (c["trial_id"], c["frame"]) not in gone]
+            self._pending["contacts"] = kept
+            self._dropped["frames"] += n
+            self._dropped["contacts"] += len(contacts) - len(kept)
+            excess -= n + len(contacts) - len(kept)
+
+    def stop_trial_when_committed(self, trial_id: int) -> None:
+        """Mark the trial stopped (now) in the same transaction as the next commit of the
+        queued rows: for a stop while the database fails."""
+        with self._lock:
+            self._stops.append((int(trial_id), datetime.now(UTC)))
 
     def add_frame(self, trial_id: int, frame_row: Mapping[str, Any],
                   contacts: Iterable[Mapping[str, Any]] = ()) -> None:
@@ -161,7 +211,7 @@ class Recorder:
         with self._commit_lock:
             batch = self._take()
             n = sum(len(rows) for rows in batch.values())
-            if n == 0:
+            if n == 0 and not self._stops:
                 return 0
             try:
                 try:
@@ -191,10 +241,19 @@ class Recorder:
             return n
 
     def _insert(self, batch: dict[str, list[dict[str, Any]]]) -> None:
+        with self._lock:
+            stops = list(self._stops)
         with self.engine.begin() as connection:
             for kind, rows in batch.items():
                 if rows:
                     connection.execute(insert(_KINDS[kind]), rows)
+            for trial_id, at in stops:
+                connection.execute(update(Trial).where(Trial.id == trial_id,
+                                                       Trial.status == "recording")
+                                   .values(status="stopped", stopped_at=at))
+        if stops:
+            with self._lock:
+                self._stops = [s for s in self._stops if s not in stops]
 
     def _run(self) -> None:
         while not self._stop.wait(self.flush_s):
@@ -225,7 +284,8 @@ class Recorder:
         """ok (the thread runs and the last commit attempt succeeded), pending rows, seconds
         since the last successful commit (None: none yet), age of the oldest uncommitted row
         (0 when none; above ~1 s data is at risk), commit errors so far, the last error, rows
-        committed and orphaned rows discarded."""
+        committed, orphaned rows discarded, rows dropped per kind by the queue bound, and the
+        trials whose stop waits for the database."""
         now = self._clock()
         with self._lock:
             pending = sum(len(rows) for rows in self._pending.values())
@@ -236,6 +296,8 @@ class Recorder:
                     "oldest_pending_age_s": 0.0 if self._oldest is None else now - self._oldest,
                     "errors": self._errors, "last_error": self._last_error,
                     "committed": self._committed, "orphaned": self._orphaned,
+                    "dropped": dict(self._dropped), "max_pending_rows": self.max_pending_rows,
+                    "pending_stops": [trial_id for trial_id, _ in self._stops],
                     "running": running}
 
     def __enter__(self) -> Recorder:
