@@ -92,6 +92,12 @@ class ExternalRobot:
     def stop(self) -> None:
         pass
 
+    def emergency_stop(self, message: str = "emergency stop") -> None:
+        pass
+
+    def reset(self) -> None:
+        pass
+
     def telemetry(self) -> RobotTelemetry:
         return RobotTelemetry(time.monotonic(), self.insertion_mm, 30.0, 0.0, 0.0, "idle")
 

@@ -1,11 +1,17 @@
 """The operator's jog pad behind the robot: velocity checks, a deadman, a latched emergency stop
-and the contact-force restraint (the paper's restrained force control).
+and the insertion restraints (the paper's restrained force control, and a stalled monitor).
 
 A jog runs only while it is renewed: `deadman_s` (0.3 s) after the last `jog()` a watchdog
 thread stops the robot. An emergency stop latches until `reset()`. With `stop_on_limit`, a
 frame whose maximal contact force exceeds `cf_limit_n` blocks positive insertion (a running
 insertion is stopped, rotation kept) until a frame's force falls below the limit; retraction
-and rotation stay accepted.
+and rotation stay accepted. `set_monitor_block(reason)` (the monitoring watchdog: no analysed
+frame for too long) stops the robot and blocks insertion until it is lifted.
+
+`estop()` and `stop()` take no lock and wait for nothing but the robot's own (non-blocking)
+command: a jog that is being applied meanwhile notices them after its command and undoes it.
+The deadman thread's lock is held only around robot commands, never by configuration,
+storage or analysis.
 """
 
 from __future__ import annotations
@@ -18,6 +24,8 @@ from dataclasses import dataclass
 
 from lumenforce.devices.protocols import Robot, RobotLimits, VelocityCommand
 from lumenforce.errors import FieldError, LumenForceError
+
+ESTOP_MESSAGE = "emergency stop from the operator"
 
 
 class JogError(LumenForceError):
@@ -67,7 +75,9 @@ class JogController:
         self._deadline: float | None = None
         self._command = (0.0, 0.0)
         self._estop = False
+        self._stops = 0  # stop()/estop() calls so far: a jog applied meanwhile is undone
         self._blocked = False
+        self._monitor_block: str | None = None  # why the monitoring watchdog blocks insertion
         self._last_cf: float | None = None
         self._cf_limit = 0.0
         self._stop_on_limit = True
@@ -105,45 +115,55 @@ class JogController:
         rot = self._check("rotation_deg_s", rotation_deg_s,
                           self._limits.max_rotation_deg_s, "deg/s")
         with self._lock:
+            stops = self._stops
             if self._estop:
                 raise JogStateError("emergency stop is latched: reset the robot first "
                                     "(POST /api/robot/reset)")
-            if self._blocked and ins > 0.0:
+            if ins > 0.0 and (self._blocked or self._monitor_block):
                 raise JogStateError(self._blocked_message() + "; only retraction "
                                     "(insertion_mm_s <= 0) and rotation are accepted")
             command = self._robot.command_velocity(ins, rot)
-            self._command = (command.insertion_mm_s, command.rotation_deg_s)
             moving = ins != 0.0 or rot != 0.0
+            self._command = (command.insertion_mm_s, command.rotation_deg_s)
             self._deadline = self._clock() + self._deadman_s if moving else None
+            if self._stops != stops:  # a stop or an e-stop came while this was applied
+                self._deadline, self._command = None, (0.0, 0.0)
+                if self._estop:
+                    self._robot.emergency_stop(ESTOP_MESSAGE)
+                    raise JogStateError("emergency stop is latched: reset the robot first "
+                                        "(POST /api/robot/reset)")
+                self._robot.stop()
+                return VelocityCommand(0.0, 0.0, "stopped while this jog was applied")
         self._wake.set()
         return command
 
     def stop(self) -> None:
-        """Ramp both axes to zero and end the jog."""
-        with self._lock:
-            self._deadline = None
-            self._command = (0.0, 0.0)
-            self._robot.stop()
+        """Ramp both axes to zero and end the jog (no lock: never waits for a jog)."""
+        self._stops += 1
+        self._robot.stop()
+        self._deadline, self._command = None, (0.0, 0.0)
 
-    def estop(self) -> None:
-        """Stop at once (the robot's emergency stop when it has one) and latch until reset."""
-        with self._lock:
-            self._estop = True
-            self._deadline = None
-            self._command = (0.0, 0.0)
-            emergency = getattr(self._robot, "emergency_stop", None)
-            if callable(emergency):
-                emergency("emergency stop from the operator")
-            else:
-                self._robot.stop()
+    def estop(self, message: str = "") -> None:
+        """Stop at once (the robot's emergency stop) and latch until reset (no lock: never
+        waits for a jog, which sees the latch after its command and undoes it)."""
+        self._estop = True
+        self._stops += 1
+        self._robot.emergency_stop(message or ESTOP_MESSAGE)
+        self._deadline, self._command = None, (0.0, 0.0)
 
     def reset(self) -> None:
         """Release the latched emergency stop (and the robot's own latch)."""
         with self._lock:
-            reset = getattr(self._robot, "reset", None)
-            if callable(reset):
-                reset()
+            self._robot.reset()
             self._estop = False
+
+    def set_monitor_block(self, reason: str | None) -> None:
+        """The monitoring watchdog's verdict: with a reason (no analysed frame for too long)
+        the robot is stopped and insertion refused; None lifts the block."""
+        if reason is not None and self._monitor_block is None:
+            self._monitor_block = reason
+            self.stop()
+        self._monitor_block = reason
 
     def on_cf(self, max_f_n: float, over_limit: bool = False) -> None:
         """One analysed frame's maximal contact force (N). A finite force above the limit
@@ -176,39 +196,42 @@ class JogController:
                 self._blocked = self._last_cf > self._cf_limit
 
     def _blocked_message(self) -> str:
+        if self._monitor_block:
+            return f"insertion blocked: {self._monitor_block}"
         cf = self._last_cf if self._last_cf is not None else math.nan
         return (f"insertion blocked: contact force {cf:.3f} N is over the limit "
                 f"{self._cf_limit:g} N")
 
     def state(self) -> JogState:
-        with self._lock:
-            if self._estop:
-                message = "emergency stop latched: reset to move"
-            elif self._blocked:
-                message = self._blocked_message()
-            else:
-                message = ""
-            return JogState(self._deadline is not None, self._estop, self._blocked,
-                            self._command[0], self._command[1], self._last_cf,
-                            self._cf_limit, self._stop_on_limit, message)
+        """What the jog pad shows (no lock: a snapshot of plain attributes)."""
+        if self._estop:
+            message = "emergency stop latched: reset to move"
+        elif self._blocked or self._monitor_block:
+            message = self._blocked_message()
+        else:
+            message = ""
+        command = self._command
+        return JogState(self._deadline is not None, self._estop,
+                        self._blocked or self._monitor_block is not None, command[0],
+                        command[1], self._last_cf, self._cf_limit, self._stop_on_limit,
+                        message)
 
     def check_deadman(self) -> float | None:
         """Stop the robot if the deadman has lapsed (what the watchdog thread runs); the
         seconds left until it lapses, None when no jog is live."""
-        with self._lock:
-            deadline, now = self._deadline, self._clock()
-            if deadline is None:
-                return None
-            if now < deadline:
-                return deadline - now
-            self._deadline = None
-            self._command = (0.0, 0.0)
-            self.lapses += 1
-            try:
-                self._robot.stop()
-            except LumenForceError:
-                pass  # the device's failure is reported by the loop's health
+        deadline, now = self._deadline, self._clock()  # no lock: never waits for a jog
+        if deadline is None:
             return None
+        if now < deadline:
+            return deadline - now
+        self.lapses += 1
+        try:
+            self._robot.stop()
+        except LumenForceError:
+            pass  # the device's failure is reported by the loop's health
+        if self._deadline == deadline:  # not renewed meanwhile (a renewal moves it on)
+            self._deadline, self._command = None, (0.0, 0.0)
+        return None
 
     def _watch(self) -> None:
         """Stop the robot when the deadman lapses."""

@@ -128,6 +128,11 @@ class LiveLoop:
         self._alarm_lock = threading.Lock()
         self._last_image: tuple[int, np.ndarray] | None = None
         self._last_robot_t_s: float | None = None  # device time of the last telemetry row
+        # for the monitoring watchdog: what the frame worker does since when (monotonic s),
+        # and when it last published an analysed frame (plain attributes: no lock to wait on)
+        self._stage: tuple[str, float] = ("not started", time.monotonic())
+        self.last_published_s: float | None = None
+        self._dropped_seen = 0  # recorder rows dropped by its bound, as last seen
         self.latest_result: FrameResult | None = None
         # statistics (written by the frame worker, read by anyone)
         self._latency_ms: deque[float] = deque(maxlen=stats_window)
@@ -284,8 +289,18 @@ class LiveLoop:
             self._stop.wait(min(0.002, 0.25 / max(self.camera.fps, 1.0)))
         return frame
 
+    def stage(self) -> str:
+        """What the frame worker is doing and for how long (for the monitoring watchdog)."""
+        name, since = self._stage
+        return f"{name} for {time.monotonic() - since:.1f} s"
+
+    def set_monitor_alarm(self, active: bool, message: str) -> None:
+        """The monitoring watchdog's alarm (published like the others)."""
+        self._set_alarm("monitor", None, active, message)
+
     def _frame_worker(self) -> None:
         while not self._stop.is_set():
+            self._stage = ("waiting for a camera frame", time.monotonic())
             try:
                 frame = self._next_frame()
             except Exception as exc:
@@ -326,6 +341,7 @@ class LiveLoop:
 
     def _process(self, frame: Frame) -> None:
         captured = (self.frame_unix_s(frame) if self.frame_unix_s is not None else time.time())
+        self._stage = (f"analysing frame {frame.index}", time.monotonic())
         analyzer = self._analyzer_now()
         rotation = self._rotation()
         result = analyzer.analyze(frame.image, frame.index, frame.t_s, rotation)
@@ -341,9 +357,11 @@ class LiveLoop:
                   if ok and result.shape_mm is not None else None)
         trial = self._recording
         latency_ms = 1e3 * (time.time() - captured)
+        self._stage = (f"publishing frame {frame.index}", time.monotonic())
         self.hub.publish(msg.frame_message(
             result, captured_unix_s=captured, latency_ms=latency_ms, centerline_mm=centerline,
             stress=stress, over_limit=over, recording_trial=trial))
+        self.last_published_s = time.monotonic()
         self.latest_result = result
         self._record_stats(frame, latency_ms, result.seconds)
         if ok and math.isfinite(result.max_f_N):
@@ -476,9 +494,29 @@ class LiveLoop:
 
     def _send_health(self) -> None:
         try:
-            self.hub.publish({"type": "health", **_json_safe(self.health())})
+            health = self.health()
+            self._storage_alarm(health.get("recorder"))
+            self.hub.publish({"type": "health", **_json_safe(health)})
         except Exception as exc:
             self._error("health", exc)
+
+    def _storage_alarm(self, recorder: dict[str, Any] | None) -> None:
+        """The storage alarm: on while commits fail (rows wait in the bounded queue) or
+        while rows are being dropped by its bound."""
+        if not recorder or "pending" not in recorder:
+            return
+        dropped = sum((recorder.get("dropped") or {}).values())
+        dropping = dropped > self._dropped_seen
+        self._dropped_seen = dropped
+        failing = not recorder.get("ok", True)
+        if failing or dropping:
+            what = (f"{dropped} rows dropped (queue bound {recorder.get('max_pending_rows')})"
+                    if dropped else f"{recorder['pending']} rows queued")
+            self._set_alarm("storage", None, True,
+                            f"storage: the database fails ({recorder.get('last_error')}); "
+                            f"{what}")
+        else:
+            self._set_alarm("storage", None, False, "storage ok")
 
 
 def _json_safe(value: Any) -> Any:

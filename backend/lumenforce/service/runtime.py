@@ -11,7 +11,6 @@ printed here: `lumenforce serve` shows the URL and tokens.
 
 from __future__ import annotations
 
-import math
 import re
 import threading
 import time
@@ -42,13 +41,16 @@ from lumenforce.io.profile_csv import CsvFormatError, read_ei_profile_csv
 from lumenforce.service.auth import Role, Tokens
 from lumenforce.service.config import RigConfig, SafetyConfig
 from lumenforce.service.hub import Hub
+from lumenforce.service.instance_lock import DataDirLock
 from lumenforce.service.jog import JogController
 from lumenforce.service.loop import LiveLoop
 from lumenforce.service.messages import hello_message
 from lumenforce.service.storage.db import open_database
+from lumenforce.service.storage.errors import StorageError, UploadStorageError
 from lumenforce.service.storage.recorder import Recorder
 from lumenforce.service.storage.store import TrialInfo, TrialStore
 from lumenforce.service.twin import DigitalTwin
+from lumenforce.service.watchdog import MonitorWatchdog
 
 READ_ONLY_SEGMENTATION_KEYS = ("roadmap",)
 
@@ -109,11 +111,15 @@ class Runtime:
     def __init__(self, config: RigConfig) -> None:
         self.config = config
         self.data_dir = config.server.data_dir
-        self.tokens = Tokens.load(config.auth, self.data_dir)
         self.max_upload_bytes = config.server.max_upload_bytes
         self.hub = Hub()
         self.interrupted: list[int] = []
-        self._lock = threading.RLock()
+        self.data_dir_lock = DataDirLock(self.data_dir)
+        self._tokens: Tokens | None = None
+        # configuration changes one at a time, and trial start/stop one at a time; neither is
+        # ever taken by the robot's safety routes (e-stop, stop, deadman, monitor)
+        self._config_lock = threading.Lock()
+        self._trial_lock = threading.Lock()
         self._safety = config.safety
         self._engine: Engine | None = None
         self._store: TrialStore | None = None
@@ -122,6 +128,7 @@ class Runtime:
         self._devices: RigDevices | None = None
         self._jog: JogController | None = None
         self._loop: LiveLoop | None = None
+        self._monitor: MonitorWatchdog | None = None
         self._settings: AnalysisSettings | None = None
 
     # -- life cycle -------------------------------------------------------------------------
@@ -131,7 +138,8 @@ class Runtime:
         if self._engine is not None:
             raise RuntimeStateError("the service is already started")
         try:
-            self.data_dir.mkdir(parents=True, exist_ok=True)
+            self.lock_data_dir()  # before anything in the folder is touched
+            self._tokens = Tokens.load(self.config.auth, self.data_dir)
             self._engine = open_database(self.config.database_url())
             self._store = TrialStore(self._engine)
             self.interrupted = self._store.mark_interrupted()
@@ -148,6 +156,11 @@ class Runtime:
             self._settings = self._initial_settings()
             analyzer = build_analyzer(self._settings)
             self._loop = self._make_loop(analyzer)
+            loop = self._loop
+            self._monitor = MonitorWatchdog(lambda: loop.last_published_s, loop.stage,
+                                            self._jog, loop.set_monitor_alarm,
+                                            self._safety.monitor_timeout_s)
+            self._monitor.start()
             self._loop.start()
         except BaseException:
             self.close()
@@ -171,6 +184,7 @@ class Runtime:
     def close(self) -> None:
         """Stop the loop, the robot (jog controller), the twin, then commit and close the
         database; safe to call twice or after a failed start."""
+        monitor, self._monitor = self._monitor, None
         loop, self._loop = self._loop, None
         jog, self._jog = self._jog, None
         devices, self._devices = self._devices, None
@@ -178,11 +192,29 @@ class Runtime:
         recorder, self._recorder = self._recorder, None
         engine, self._engine = self._engine, None
         self._store = None
-        for closer in (loop, jog, devices, twin, recorder):
-            if closer is not None:
-                closer.close()
-        if engine is not None:
-            engine.dispose()
+        try:
+            for closer in (monitor, loop, jog, devices, twin, recorder):
+                if closer is not None:
+                    closer.close()
+            if engine is not None:
+                engine.dispose()
+        finally:
+            self.data_dir_lock.release()
+
+    def lock_data_dir(self) -> None:
+        """Take data_dir for this process (DataDirInUse naming the holder); start() does it
+        first, `lumenforce serve` before it binds its port."""
+        self.data_dir_lock.acquire(self.config.server.host, self.config.server.port)
+
+    @property
+    def tokens(self) -> Tokens:
+        """The role tokens (loaded by start(), once the data folder is ours)."""
+        tokens: Tokens = self._require(self._tokens)
+        return tokens
+
+    @property
+    def started(self) -> bool:
+        return self._engine is not None
 
     @staticmethod
     def _require(value: Any) -> Any:
@@ -266,10 +298,14 @@ class Runtime:
         loop = self.loop.stats()
         recorder = self.recorder.health()
         alarms = self.loop.alarms()
+        monitor = self._require(self._monitor).state
         ok = (all(s.ok for s in statuses) and bool(loop.get("running", True))
-              and bool(recorder.get("ok", True)) and not recorder.get("errors")
+              and bool(recorder.get("ok", True)) and monitor.ok
               and not any(a["active"] and a["kind"] != "cf_limit" for a in alarms))
         return {"status": "ok" if ok else "degraded",
+                "monitor": {"ok": monitor.ok, "frame_age_s": monitor.frame_age_s,
+                            "stage": monitor.stage, "message": monitor.message,
+                            "timeout_s": self._safety.monitor_timeout_s},
                 "devices": [{"name": s.name, "kind": s.kind, "ok": s.ok, "message": s.message}
                             for s in statuses],
                 "loop": loop, "recorder": recorder, "alarms": alarms,
@@ -293,18 +329,30 @@ class Runtime:
     def start_trial(self, trial_id: int) -> TrialInfo:
         """Start recording: the trial's state first (only one records), then the loop's rows
         go to it and the wall CF map starts afresh."""
-        with self._lock:
+        with self._trial_lock:
             info = self.store.start_trial(trial_id)
             self.loop.start_recording(trial_id)
             return info
 
     def stop_trial(self, trial_id: int) -> TrialInfo:
         """Stop recording: the loop stops sending rows, the recorder commits what it holds,
-        then the trial is marked stopped."""
-        with self._lock:
+        then the trial is marked stopped. When the database fails meanwhile, the loop stays
+        stopped and the stop is queued behind the trial's rows: the recorder commits both
+        once the database works again (StorageError says so); nothing is lost and the
+        database never says "stopped" before the rows are in."""
+        with self._trial_lock:
             if self.loop.recording_trial_id == trial_id:
                 self.loop.stop_recording()
-                self.recorder.flush()
+                try:
+                    self.recorder.flush()
+                    return self.store.stop_trial(trial_id)
+                except StorageError as exc:
+                    self.recorder.stop_trial_when_committed(trial_id)
+                    pending = self.recorder.health()["pending"]
+                    raise StorageError(
+                        f"trial {trial_id}: recording stopped, but the database failed ({exc}); "
+                        f"its {pending} queued rows and the stop are kept and committed when "
+                        "the database works again") from None
             return self.store.stop_trial(trial_id)
 
     # -- configuration -----------------------------------------------------------------------
@@ -328,11 +376,11 @@ class Runtime:
             roadmap_source=roadmap_source, roadmap_unix_s=time.time())
 
     def _apply(self, settings: AnalysisSettings) -> None:
-        """Build the analyzer of `settings` (raising for unusable ones) and hand it over."""
-        with self._lock:
-            analyzer = build_analyzer(settings)
-            self.loop.set_analyzer_factory(_factory(settings, analyzer))
-            self._settings = settings
+        """Build the analyzer of `settings` (raising for unusable ones) and hand it over;
+        callers hold _config_lock from reading the present settings to here."""
+        analyzer = build_analyzer(settings)
+        self.loop.set_analyzer_factory(_factory(settings, analyzer))
+        self._settings = settings
 
     def calibration_info(self) -> dict[str, Any]:
         s = self.settings
@@ -348,7 +396,8 @@ class Runtime:
             cal = CalibrationConfig.model_validate(data, context={"base_dir": self.data_dir})
         except ValidationError as exc:
             raise _section_error("calibration", exc) from None
-        self._apply(replace(self.settings, calibration=cal, calibration_source="api"))
+        with self._config_lock:
+            self._apply(replace(self.settings, calibration=cal, calibration_source="api"))
 
     def guidewire_info(self) -> dict[str, Any]:
         s = self.settings
@@ -366,7 +415,8 @@ class Runtime:
                                                 context={"base_dir": self.data_dir})
         except ValidationError as exc:
             raise _section_error("guidewire", exc) from None
-        self._apply(replace(self.settings, guidewire=gw, guidewire_source=source))
+        with self._config_lock:
+            self._apply(replace(self.settings, guidewire=gw, guidewire_source=source))
         return self.guidewire_info()
 
     def set_builtin_guidewire(self, profile: str, diameter_mm: float | None) -> dict[str, Any]:
@@ -378,18 +428,26 @@ class Runtime:
         """An uploaded EI profile CSV: checked by the io.profile_csv reader (CsvFormatError
         naming the line and column), kept in data_dir/guidewires/, then used."""
         folder = self.data_dir / "guidewires"
-        folder.mkdir(parents=True, exist_ok=True)
         stem = re.sub(r"[^A-Za-z0-9_.-]+", "-", name or "uploaded").strip("-.") or "uploaded"
         stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%S%fZ")
         path = folder / f"{stem.removesuffix('.csv')}-{stamp}.csv"
         tmp = path.with_suffix(".upload")
-        tmp.write_bytes(data)
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+            tmp.write_bytes(data)
+        except OSError as exc:
+            tmp.unlink(missing_ok=True)
+            raise UploadStorageError.of(exc, f"EI CSV upload ({folder})") from None
         try:
             read_ei_profile_csv(tmp)
         except CsvFormatError as exc:
             tmp.unlink(missing_ok=True)
             raise CsvFormatError("EI CSV upload", exc.line, exc.column, exc.reason) from None
-        tmp.replace(path)
+        try:
+            tmp.replace(path)
+        except OSError as exc:
+            tmp.unlink(missing_ok=True)
+            raise UploadStorageError.of(exc, f"EI CSV upload ({path})") from None
         try:
             return self._set_guidewire(str(path), diameter_mm, "api")
         except BaseException:
@@ -409,21 +467,23 @@ class Runtime:
             if key not in known:
                 raise TrialConfigError("segmentation", key,
                                        f"unknown key; known: {', '.join(sorted(known))}")
-        current = self.settings.segmentation
-        merged = {**current.model_dump(), **changes}
-        try:
-            seg = SegmentationConfig.model_validate(merged, context={"base_dir": self.data_dir})
-        except ValidationError as exc:
-            raise _section_error("segmentation", exc) from None
-        self._apply(replace(self.settings, segmentation=seg))
+        with self._config_lock:
+            current = self.settings.segmentation
+            merged = {**current.model_dump(), **changes}
+            try:
+                seg = SegmentationConfig.model_validate(merged,
+                                                        context={"base_dir": self.data_dir})
+            except ValidationError as exc:
+                raise _section_error("segmentation", exc) from None
+            self._apply(replace(self.settings, segmentation=seg))
         return self.segmentation_info()
 
     def recapture_roadmap(self) -> dict[str, Any]:
         """A new roadmap from the camera: the twin's empty vessel (see twin.roadmap)."""
         roadmap = self.twin.roadmap()
-        settings = replace(self.settings, roadmap=roadmap, roadmap_source="twin",
-                           roadmap_unix_s=time.time())
-        with self._lock:
+        with self._config_lock:
+            settings = replace(self.settings, roadmap=roadmap, roadmap_source="twin",
+                               roadmap_unix_s=time.time())
             analyzer = build_analyzer(settings)
             self.loop.set_analyzer_factory(_factory(settings, analyzer))
             self._settings = settings
@@ -438,9 +498,12 @@ class Runtime:
 
     def set_safety(self, cf_limit_n: float, stop_on_limit: bool) -> None:
         """Change the CF limit (N) for the alarm and the insertion restraint at once."""
-        if not (math.isfinite(cf_limit_n) and cf_limit_n > 0):
-            raise TrialConfigError("safety", "cf_limit_N", f"must be > 0, got {cf_limit_n}")
-        with self._lock:
-            self._safety = SafetyConfig(cf_limit_N=cf_limit_n, stop_on_limit=stop_on_limit)
-            self.jog.set_safety(cf_limit_n, stop_on_limit)
-            self.loop.set_cf_limit(cf_limit_n)
+        try:
+            safety = SafetyConfig.model_validate({**self._safety.model_dump(),
+                                                  "cf_limit_N": cf_limit_n,
+                                                  "stop_on_limit": stop_on_limit})
+        except ValidationError as exc:
+            raise _section_error("safety", exc) from None
+        self.jog.set_safety(safety.cf_limit_N, safety.stop_on_limit)
+        self.loop.set_cf_limit(safety.cf_limit_N)
+        self._safety = safety

@@ -1,5 +1,6 @@
 """A started service on the digital twin (small frames, tmp data_dir) for the API tests."""
 
+import time
 import warnings
 from collections.abc import Iterator
 from pathlib import Path
@@ -48,9 +49,18 @@ class Service:
         return {} if role is None else {"Authorization": f"Bearer {self.token(role)}"}
 
 
+def wait_monitoring(runtime: Runtime, timeout_s: float = 120.0) -> None:
+    """Until analysed frames flow (before that the service refuses insertion)."""
+    deadline = time.monotonic() + timeout_s
+    while not runtime.health()["monitor"]["ok"]:
+        assert time.monotonic() < deadline, f"no analysed frame in {timeout_s} s"
+        time.sleep(0.05)  # polling with a deadline
+
+
 @pytest.fixture(scope="module")
 def service(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Service]:
     runtime = make_runtime(tmp_path_factory.mktemp("svc"))
     app = create_app(runtime, frontend_dir=None)
     with TestClient(app, raise_server_exceptions=False) as client:
+        wait_monitoring(runtime)
         yield Service(client, runtime)

@@ -28,8 +28,8 @@ def test_interrupted_trial_is_marked_at_the_next_start(tmp_path):
         token = first.tokens.token(Role.operator)
     # the app went away without stopping the trial (as after a crash)
     second = make_runtime(tmp_path)
-    assert second.tokens.token(Role.operator) == token
     with TestClient(create_app(second, frontend_dir=None)) as client:
+        assert second.tokens.token(Role.operator) == token  # kept in tokens.json
         h = {"Authorization": f"Bearer {token}"}
         got = client.get(f"/api/trials/{trial['id']}", headers=h).json()
         assert got["status"] == "interrupted" and got["frames"] > 0

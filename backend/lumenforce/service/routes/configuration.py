@@ -12,6 +12,7 @@ from pydantic import ValidationError
 from starlette.concurrency import run_in_threadpool
 
 from lumenforce.analysis.config import describe_validation_error
+from lumenforce.core import limits
 from lumenforce.core.profiles import ALIASES, PROFILES
 from lumenforce.service.routes.deps import Operator, RuntimeDep, Viewer
 from lumenforce.service.schemas import (
@@ -23,6 +24,7 @@ from lumenforce.service.schemas import (
     RoadmapPublic,
     SafetyIn,
     SafetyPublic,
+    SegmentationIn,
     SegmentationPublic,
 )
 
@@ -41,7 +43,7 @@ def get_calibration(runtime: RuntimeDep, _: Viewer) -> CalibrationPublic:
 def put_calibration(body: CalibrationIn, runtime: RuntimeDep, _: Operator
                     ) -> CalibrationPublic:
     """A scale {"mm_per_px": s} or a plane homography {"homography": [[..],[..],[..]]}."""
-    runtime.set_calibration(body.model_dump(exclude_none=True))
+    runtime.set_calibration(body.model_dump())
     return CalibrationPublic.model_validate(runtime.calibration_info())
 
 
@@ -64,7 +66,7 @@ async def _read_limited(request: Request, limit: int) -> bytes:
 
 
 _GUIDEWIRE_BODY: dict[str, Any] = {"requestBody": {"required": True, "content": {
-    "text/csv": {"schema": {"type": "string"}, "example":
+    "text/csv": {"schema": {"type": "string", "minLength": 1}, "example":
                  "distance_from_tip_mm,ei_Nmm2\n0,3.5\n30,150\n"},
     "application/json": {"schema": GuidewireProfileIn.model_json_schema()}}}}
 
@@ -72,7 +74,8 @@ _GUIDEWIRE_BODY: dict[str, Any] = {"requestBody": {"required": True, "content": 
 @router.put("/guidewire", response_model=GuidewirePublic, responses=_BAD,
             openapi_extra=_GUIDEWIRE_BODY, summary="Set the guidewire profile")
 async def put_guidewire(request: Request, runtime: RuntimeDep, _: Operator,
-                        diameter_mm: Annotated[float | None, Query(gt=0, le=5)] = None,
+                        diameter_mm: Annotated[float | None, Query(
+                            ge=limits.DIAMETER_MM.lo, le=limits.DIAMETER_MM.hi)] = None,
                         name: Annotated[str | None, Query(max_length=100)] = None
                         ) -> GuidewirePublic:
     """Upload an EI profile CSV (`Content-Type: text/csv`, columns distance_from_tip_mm,
@@ -122,12 +125,13 @@ def get_segmentation(runtime: RuntimeDep, _: Viewer) -> SegmentationPublic:
 @router.put("/segmentation", response_model=SegmentationPublic, responses=_BAD,
             summary="Change segmentation settings")
 def put_segmentation(runtime: RuntimeDep, _: Operator,
-                     body: Annotated[dict[str, Any], Body(examples=[{
+                     body: Annotated[SegmentationIn, Body(examples=[{  # type: ignore[valid-type]
                          "wire_threshold": "otsu", "contact_distance_px": 3.0}])]
                      ) -> SegmentationPublic:
     """The keys given replace the present ones (the keys of TRIAL.toml [segmentation] except
     roadmap: POST /api/config/roadmap recaptures it); unknown keys are refused."""
-    return SegmentationPublic.model_validate(runtime.set_segmentation(body))
+    changes = body.model_dump(exclude_unset=True)  # type: ignore[attr-defined]
+    return SegmentationPublic.model_validate(runtime.set_segmentation(changes))
 
 
 @router.post("/roadmap", response_model=RoadmapPublic, responses=_BAD,

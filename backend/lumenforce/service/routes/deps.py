@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Awaitable, Callable
 from typing import Annotated
 
 from fastapi import Depends, HTTPException, Request, status
@@ -14,17 +14,18 @@ from lumenforce.service.runtime import Runtime
 _bearer = HTTPBearer(auto_error=False, description="the token of a role (see tokens.json)")
 
 
-def get_runtime(request: Request) -> Runtime:
-    """The Runtime the app was made with."""
+async def get_runtime(request: Request) -> Runtime:
+    """The Runtime the app was made with (async, like the role check: the dependencies of
+    the safety routes must not need a worker thread, which a stuck route could have taken)."""
     runtime: Runtime = request.app.state.runtime
     return runtime
 
 
 def _require(allowed: frozenset[Role], what: str, optional: bool = False
-             ) -> Callable[..., Role | None]:
+             ) -> Callable[..., Awaitable[Role | None]]:
     """A dependency giving the caller's role; 401 without a valid token (optional: None
     when no token is sent at all), 403 for a role not in allowed."""
-    def check(request: Request, credentials: Annotated[
+    async def check(request: Request, credentials: Annotated[
             HTTPAuthorizationCredentials | None, Depends(_bearer)]) -> Role | None:
         if credentials is None:
             if optional:
@@ -32,7 +33,7 @@ def _require(allowed: frozenset[Role], what: str, optional: bool = False
             raise HTTPException(status.HTTP_401_UNAUTHORIZED,
                                 "no token: send 'Authorization: Bearer <token>'",
                                 headers={"WWW-Authenticate": "Bearer"})
-        role = get_runtime(request).tokens.role_of(credentials.credentials)
+        role = (await get_runtime(request)).tokens.role_of(credentials.credentials)
         if role is None:
             raise HTTPException(status.HTTP_401_UNAUTHORIZED, "unknown token",
                                 headers={"WWW-Authenticate": "Bearer"})

@@ -13,7 +13,7 @@ router = APIRouter(prefix="/api", tags=["health"])
 
 @router.get("/health", response_model=HealthPublic | Liveness,
             summary="Liveness, or with a token the service and device health")
-def health(runtime: RuntimeDep, role: MaybeViewer) -> HealthPublic | Liveness:
+async def health(runtime: RuntimeDep, role: MaybeViewer) -> HealthPublic | Liveness:
     """Without a token: `{"status": "ok"}` while the service answers (for container and
     load-balancer health checks). With any role's token: the status of camera, robot and
     F/T sensor (simulated ones say so), the loop rate and latency, the recorder's backlog

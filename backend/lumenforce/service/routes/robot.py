@@ -33,16 +33,18 @@ def jog(body: JogRequest, runtime: RuntimeDep, _: Operator) -> JogResult:
 
 
 @router.post("/stop", response_model=RobotPublic, summary="Stop the robot (ramp to zero)")
-def stop(runtime: RuntimeDep, _: Viewer) -> RobotPublic:
-    """Any role may stop the robot (stopping is never a risk); only the operator moves it."""
+async def stop(runtime: RuntimeDep, _: Viewer) -> RobotPublic:
+    """Any role may stop the robot (stopping is never a risk); only the operator moves it.
+    Served on the event loop itself (no worker thread, no lock another route holds)."""
     runtime.jog.stop()
     return RobotPublic.model_validate(runtime.robot_state())
 
 
 @router.post("/estop", response_model=RobotPublic, summary="Emergency stop (latched)")
-def estop(runtime: RuntimeDep, _: Viewer) -> RobotPublic:
+async def estop(runtime: RuntimeDep, _: Viewer) -> RobotPublic:
     """Stop at once; every jog is refused until the operator's POST /api/robot/reset. Any
-    role may press it."""
+    role may press it. Served on the event loop itself (no worker thread, no lock another
+    route holds), so it answers while every other route is busy or stuck."""
     runtime.jog.estop()
     return RobotPublic.model_validate(runtime.robot_state())
 
