@@ -18,20 +18,26 @@ from fastapi import FastAPI, Request, status
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from fastapi.staticfiles import StaticFiles
-from starlette.types import ASGIApp, Receive, Scope, Send
 
 from lumenforce import __version__
 from lumenforce.analysis.config import TrialConfigError
 from lumenforce.devices.protocols import DeviceError, DeviceStateError, DeviceValueError
 from lumenforce.errors import FieldError, LumenForceError
+from lumenforce.service.http_edges import (
+    BodySizeLimit,
+    DashboardMount,
+    TokenGate,
+    documented_openapi,
+)
 from lumenforce.service.jog import JogStateError, JogValueError
-from lumenforce.service.routes import configuration, health, live, robot, trials
+from lumenforce.service.routes import configuration, docs, health, live, robot, trials
 from lumenforce.service.runtime import Runtime, RuntimeStateError
 from lumenforce.service.storage.errors import (
     StorageError,
     TrialNotFound,
     TrialStateError,
     TrialValueError,
+    UploadStorageError,
 )
 
 log = logging.getLogger(__name__)
@@ -44,7 +50,7 @@ ERROR_STATUS: tuple[tuple[type[Exception], int], ...] = (
     (TrialNotFound, status.HTTP_404_NOT_FOUND),
     (TrialStateError, status.HTTP_409_CONFLICT),
     (TrialValueError, status.HTTP_422_UNPROCESSABLE_CONTENT),
-    (StorageError, status.HTTP_503_SERVICE_UNAVAILABLE),
+    (StorageError, status.HTTP_503_SERVICE_UNAVAILABLE),  # UploadStorageError: see status_of
     (JogValueError, status.HTTP_422_UNPROCESSABLE_CONTENT),
     (JogStateError, status.HTTP_409_CONFLICT),
     (DeviceValueError, status.HTTP_422_UNPROCESSABLE_CONTENT),
@@ -59,6 +65,8 @@ ERROR_STATUS: tuple[tuple[type[Exception], int], ...] = (
 
 def status_of(exc: Exception) -> int:
     """The HTTP status of one of our errors."""
+    if isinstance(exc, UploadStorageError) and exc.full:
+        return status.HTTP_507_INSUFFICIENT_STORAGE
     for cls, code in ERROR_STATUS:
         if isinstance(exc, cls):
             return code
@@ -84,35 +92,12 @@ def describe_request_error(exc: RequestValidationError) -> tuple[int, str]:
         if err.get("type") == "missing" and tuple(err.get("loc", ())) == ("body",):
             parts.append("body: a JSON body is required")
             continue
+        if err.get("type") == "value_error" and "error" in (err.get("ctx") or {}):
+            parts.append(f"{where}: {err['ctx']['error']}")  # ours: it names the value
+            continue
         parts.append(f"{where}: {err.get('msg', 'invalid')}{got}")
     more = f" (and {len(errors) - 3} more problem(s))" if len(errors) > 3 else ""
     return status.HTTP_422_UNPROCESSABLE_CONTENT, "; ".join(parts)[:2000] + more
-
-
-class BodySizeLimit:
-    """Refuse a request whose declared Content-Length exceeds `max_bytes` (413) before it is
-    read; routes that take uploads also count the streamed bytes."""
-
-    def __init__(self, app: ASGIApp, max_bytes: int) -> None:
-        self.app = app
-        self.max_bytes = max_bytes
-
-    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
-        if scope["type"] == "http":
-            length = dict(scope.get("headers") or []).get(b"content-length")
-            too_big: str | None = None
-            if length is not None:
-                try:
-                    too_big = (f"request body of {int(length)} bytes is larger than "
-                               f"server.max_upload_bytes = {self.max_bytes} bytes"
-                               if int(length) > self.max_bytes else None)
-                except ValueError:
-                    too_big = "Content-Length is not a number"
-            if too_big is not None:
-                code = 413 if too_big.startswith("request") else 400
-                await JSONResponse({"detail": too_big}, status_code=code)(scope, receive, send)
-                return
-        await self.app(scope, receive, send)
 
 
 def _install_error_handlers(app: FastAPI) -> None:
@@ -137,7 +122,8 @@ def create_app(runtime: Runtime, frontend_dir: Path | None = FRONTEND_DIR) -> Fa
 
     @asynccontextmanager
     async def lifespan(_: FastAPI) -> AsyncIterator[None]:
-        runtime.start()
+        if not runtime.started:  # `lumenforce serve` starts it before it listens
+            runtime.start()
         try:
             yield
         finally:
@@ -147,13 +133,20 @@ def create_app(runtime: Runtime, frontend_dir: Path | None = FRONTEND_DIR) -> Fa
                   summary="Live guidewire contact forces, robot jog and trial recording",
                   description="Bearer tokens: viewer (dashboard), operator (robot, trials, "
                               "configuration), researcher (downloads, reports). Websocket: "
-                              "/ws/live?token=<token>.")
+                              "/ws/live?token=<token>.",
+                  docs_url=None, redoc_url=None)
     app.state.runtime = runtime
     _install_error_handlers(app)
-    for module in (health, trials, robot, configuration, live):
+    for module in (health, trials, robot, configuration, live, docs):
         app.include_router(module.router)
+    rig_robot = runtime.config.robot
+    app.openapi = documented_openapi(app, {  # type: ignore[method-assign]
+        "insertion_mm_s": rig_robot.max_insertion_mm_s,
+        "rotation_deg_s": rig_robot.max_rotation_deg_s})
     app.add_middleware(BodySizeLimit, max_bytes=runtime.max_upload_bytes)
+    app.add_middleware(TokenGate, tokens=lambda: runtime.tokens)
     if frontend_dir is not None and (frontend_dir / "index.html").is_file():
-        app.mount("/", StaticFiles(directory=frontend_dir, html=True), name="frontend")
+        app.router.routes.append(DashboardMount(
+            "/", app=StaticFiles(directory=frontend_dir, html=True), name="frontend"))
     return app
 

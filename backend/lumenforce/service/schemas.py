@@ -6,15 +6,26 @@ Units are in the names: mm, deg, s, N, MPa.
 
 from __future__ import annotations
 
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, create_model, field_validator
+
+from lumenforce.analysis.config import SegmentationConfig
+from lumenforce.bounds import Within, integral_floats_to_int
+from lumenforce.core import limits
 
 Target = Literal["RCCA", "RSA", "LCCA", "LSA", "other"]
 
 
 class _Request(BaseModel):
-    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+    """Requests are strict: a number is a JSON number ("5" is refused), no unknown keys."""
+
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, strict=True)
+
+    @field_validator("*", mode="before")
+    @classmethod
+    def _integral(cls, value: Any, info: ValidationInfo) -> Any:
+        return integral_floats_to_int(cls, info.field_name, value)
 
 
 class _Response(BaseModel):
@@ -102,8 +113,9 @@ class JogRequest(_Request):
     """Jog velocities: insertion (mm/s, + advances the wire) and rotation (deg/s). A jog lapses
     300 ms after the last one unless renewed (deadman)."""
 
-    insertion_mm_s: float
-    rotation_deg_s: float = 0.0
+    insertion_mm_s: Annotated[float, Field(ge=-limits.SPEED_MM_S.hi, le=limits.SPEED_MM_S.hi)]
+    rotation_deg_s: Annotated[float, Field(ge=-limits.ROTATION_DEG_S.hi,
+                                           le=limits.ROTATION_DEG_S.hi)] = 0.0
 
 
 class RobotPublic(BaseModel):
@@ -133,20 +145,24 @@ class JogResult(RobotPublic):
 
 # -- configuration ------------------------------------------------------------------------------
 
-class CalibrationIn(_Request):
-    """Pixel -> mm calibration: exactly one of a scale (mm/px) and a 3x3 homography."""
+class ScaleCalibrationIn(_Request):
+    """A scale calibration: mm per pixel (the same in x and y)."""
 
-    mm_per_px: float | None = Field(default=None, gt=0)
-    homography: list[list[float]] | None = Field(default=None, min_length=3, max_length=3)
+    mm_per_px: Annotated[float, Within(limits.MM_PER_PX)]
 
-    @model_validator(mode="after")
-    def _one(self) -> CalibrationIn:
-        given = [k for k in ("mm_per_px", "homography") if getattr(self, k) is not None]
-        if len(given) != 1:
-            raise ValueError("give exactly one of mm_per_px and homography")
-        if self.homography is not None and any(len(r) != 3 for r in self.homography):
-            raise ValueError("homography must be 3x3")
-        return self
+
+Row3 = Annotated[list[Annotated[float, Field(ge=-1e9, le=1e9)]], Field(min_length=3,
+                                                                         max_length=3)]
+
+
+class HomographyCalibrationIn(_Request):
+    """A plane homography: the 3x3 matrix from pixels [x, y, 1] to mm (invertible)."""
+
+    homography: Annotated[list[Row3], Field(min_length=3, max_length=3)]
+
+
+CalibrationIn = ScaleCalibrationIn | HomographyCalibrationIn
+"""Pixel -> mm calibration: exactly one of a scale (mm/px) and a 3x3 homography."""
 
 
 class CalibrationPublic(BaseModel):
@@ -165,7 +181,7 @@ class GuidewireProfileIn(_Request):
     """Choose a built-in guidewire profile (an EI CSV is uploaded as text/csv instead)."""
 
     profile: str = Field(min_length=1, max_length=200)
-    diameter_mm: float | None = Field(default=None, gt=0, le=5)
+    diameter_mm: Annotated[float | None, Within(limits.DIAMETER_MM)] = None
 
 
 class GuidewirePublic(BaseModel):
@@ -183,6 +199,30 @@ class SegmentationPublic(_Response):
     """The segmentation settings in use (the keys of TRIAL.toml [segmentation])."""
 
 
+def _optional_fields_of(model: type[BaseModel], skip: tuple[str, ...]) -> dict[str, Any]:
+    """The fields of a config model as optional request fields with the same types and
+    bounds (the Within metadata keeps the range in the schema and the check); read the
+    request with model_dump(exclude_unset=True)."""
+    out: dict[str, Any] = {}
+    for name, info in model.model_fields.items():
+        if name in skip:
+            continue
+        annotation: Any = info.annotation
+        for meta in info.metadata:
+            annotation = Annotated[annotation, meta]
+        # optional (a default that is never validated) but not nullable unless the config's
+        # own type is: null is a value ("canny_high": null = automatic), not "leave as is"
+        out[name] = (annotation, Field(default=None, description=info.description))
+    return out
+
+
+SegmentationIn = create_model(  # type: ignore[call-overload]
+    "SegmentationIn", __base__=_Request, __doc__="Segmentation keys to change (those of "
+    "TRIAL.toml [segmentation] but roadmap: POST /api/config/roadmap recaptures it); the "
+    "keys given replace the present ones.",
+    **_optional_fields_of(SegmentationConfig, ("roadmap",)))
+
+
 class RoadmapPublic(BaseModel):
     """A recaptured roadmap: its size (px), when (unix s), and wire pixels seen in it (a wire
     in the roadmap hides the walls it lies on)."""
@@ -197,7 +237,7 @@ class RoadmapPublic(BaseModel):
 class SafetyIn(_Request):
     """The CF limit (N) and whether exceeding it stops insertion."""
 
-    cf_limit_N: float = Field(gt=0, le=100)
+    cf_limit_N: Annotated[float, Within(limits.CF_LIMIT_N)]
     stop_on_limit: bool
 
 
@@ -229,6 +269,7 @@ class HealthPublic(_Response):
     websocket clients and the recording trial."""
 
     status: Literal["ok", "degraded"]
+    monitor: dict[str, Any]
     devices: list[DevicePublic]
     loop: dict[str, Any]
     recorder: dict[str, Any]

@@ -1,0 +1,86 @@
+"""Schemathesis against the service's own OpenAPI, every check it has, over every operation,
+with each role's token (bounded: a few examples per operation, no deadline): no 5xx, every
+answer as documented (status, media type, body schema), bad input refused, valid input taken.
+A real uvicorn server on the digital twin: the robot moves, trials record."""
+
+from __future__ import annotations
+
+import os
+import tempfile
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+import schemathesis
+import uvicorn
+from hypothesis import HealthCheck, given, settings
+from schemathesis.checks import CHECKS, load_all_checks
+
+from lumenforce.service.app import create_app
+from lumenforce.service.auth import Role
+from lumenforce.service.process import free_port
+
+from .conftest import make_runtime, wait_monitoring
+
+load_all_checks()
+ALL_CHECKS = [CHECKS.get_one(name) for name in CHECKS.get_all_names()]
+# the app's OpenAPI document, built without starting anything (for the test ids)
+SPEC = create_app(make_runtime(Path(tempfile.gettempdir()) / "lumenforce-spec"),
+                  frontend_dir=None).openapi()
+OPERATIONS = sorted((method.upper(), path) for path, ops in SPEC["paths"].items()
+                    for method in ops)
+EXAMPLES = int(os.environ.get("LUMENFORCE_FUZZ_EXAMPLES", "10"))  # more: a deeper run
+
+
+@pytest.fixture(scope="module")
+def live_service(tmp_path_factory) -> Iterator[tuple[str, dict[Role, str]]]:
+    runtime = make_runtime(tmp_path_factory.mktemp("fuzz"))
+    port = free_port()
+    server = uvicorn.Server(uvicorn.Config(create_app(runtime, frontend_dir=None),
+                                           host="127.0.0.1", port=port, log_level="error"))
+    thread = threading.Thread(target=server.run, daemon=True)
+    thread.start()
+    deadline = time.monotonic() + 120
+    while not server.started:
+        assert time.monotonic() < deadline and thread.is_alive(), "the server did not start"
+        time.sleep(0.02)  # polling with a deadline
+    wait_monitoring(runtime)
+    try:
+        yield f"http://127.0.0.1:{port}", {role: runtime.tokens.token(role) for role in Role}
+    finally:
+        server.should_exit = True
+        thread.join(30)
+
+
+def test_every_operation_is_fuzzed():
+    assert len(OPERATIONS) >= 27
+
+
+# where valid-by-schema is not valid-by-content, the one check that assumes it is off: an EI
+# table upload is a text body ("a string" is all a schema can say; sorted unique distances
+# and EI within bounds are the reader's to check, a 400 naming the line), and a homography
+# must be invertible with a physical scale (a 422 saying so), which no JSON Schema can state
+NOT_BY_SCHEMA = {("PUT", "/api/config/guidewire"): {"positive_data_acceptance"},
+                 ("PUT", "/api/config/calibration"): {"positive_data_acceptance"}}
+
+
+@pytest.mark.parametrize(("method", "path"), OPERATIONS, ids=[f"{m} {p}" for m, p in OPERATIONS])
+def test_operation_conforms(method, path, live_service):
+    base, tokens = live_service
+    schema = schemathesis.openapi.from_dict(SPEC)
+    operation = schema[path][method]
+
+    @given(case=operation.as_strategy())
+    @settings(max_examples=EXAMPLES, deadline=None, derandomize=True, database=None,
+              suppress_health_check=list(HealthCheck))
+    def run(case) -> None:
+        for role in Role:
+            case.call_and_validate(base_url=base, checks=checks,
+                                   headers={"Authorization": f"Bearer {tokens[role]}"})
+
+    skip = NOT_BY_SCHEMA.get((method, path), set())
+    checks = [check for check in ALL_CHECKS if check.__name__ not in skip]
+
+    run()
