@@ -380,6 +380,10 @@ def main() -> None:
     except (LumenForceError, ValueError) as exc:  # core validation errors name their cause
         print(f"lumenforce: error: {exc}", file=sys.stderr)
         sys.exit(2)
+    except OSError as exc:  # a file or folder the command needs: name it and the cause
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"lumenforce: error: {where}{exc.strerror or exc}", file=sys.stderr)
+        sys.exit(2)
 
 
 if __name__ == "__main__":
