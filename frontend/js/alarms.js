@@ -5,6 +5,7 @@
 import { clock, elapsed, newtons } from "./format.js";
 
 const FRAME_FRESH_MS = 1500;   // a frame older than this no longer proves an over-limit force
+const STALE_AFTER_S = 1.0;     // shown data older than this is alarmed as not live
 
 class Beeper {
   constructor() {
@@ -67,7 +68,7 @@ export class Alarms {
     this.dirty = true;
     muteBtn.addEventListener("click", () => this.setMuted(!this.beeper.muted));
     try { this.setMuted(localStorage.getItem("lumenforce.muted") === "1"); } catch { this.setMuted(false); }
-    setInterval(() => { this.dirty = true; }, 1000);   // the "since" times
+    setInterval(() => { this.dirty = true; }, 250);   // the "since" times and the data's age
   }
 
   setMuted(muted) {
@@ -78,6 +79,8 @@ export class Alarms {
   }
 
   setLimit(limit) { this.limit = limit; this.dirty = true; }
+  /** ageFn() -> the shown frame's age (s) on the service's clock, or null. */
+  setAge(ageFn) { this.ageFn = ageFn; }
   setFrame(frame) { this.frame = frame; this.dirty = true; }
   setConnection(status) { this.conn = status; this.dirty = true; }
 
@@ -138,6 +141,11 @@ export class Alarms {
       lines.push(`${a.kind === "device" ? "Device fault" : "Alarm"} — ${who}${a.message}${since}`);
     }
     if (this.loopDown) lines.push(`Service: ${this.loopDown}`);
+    const age = this.ageFn ? this.ageFn() : null;
+    if (c && c.connected && this.frame && (age == null || age > STALE_AFTER_S)) {
+      down = true;
+      lines.push(`NOT LIVE: the forces shown are ${age == null ? "of unknown age" : `${age.toFixed(1)} s old`} (the stream is delayed or the analysis has stalled).`);
+    }
     this.bannerEl.hidden = lines.length === 0;
     this.bannerEl.classList.toggle("down", down);
     const html = lines.map((l) => `<div class="line">${escapeHtml(l)}</div>`).join("");

@@ -28,12 +28,28 @@ function toaster() {
   };
 }
 
-/** The big maximal-CF readout and its key values. */
+const STALE_S = 1.0;   // data older than this is not live: greyed and alarmed
+
+/** The big maximal-CF readout and its key values, with the age of the frame they come from. */
 class Readout {
-  constructor() {
-    this.frame = null; this.ft = null; this.limit = null; this.dirty = true;
+  constructor(clock) {
+    this.clock = clock; this.frame = null; this.ft = null; this.limit = null; this.dirty = true;
+    this.stale = false;
+  }
+  /** The newest frame's age (s) on the service's clock, or null; marks the page stale. */
+  age() {
+    const f = this.frame;
+    return f ? this.clock.ageS(f.captured_unix_s) : null;
   }
   render() {
+    const age = this.age();
+    const stale = age == null || age > STALE_S;
+    setText($("frame-age"), age == null ? "—" : `${fixed(age * 1000, 0)} ms`);
+    stats.lastFrameAgeMs = age == null ? null : age * 1000;
+    if (stale !== this.stale) {
+      this.stale = stale;
+      document.body.classList.toggle("stale", stale && this.frame != null);
+    }
     if (!this.dirty) return;
     this.dirty = false;
     const f = this.frame;
@@ -84,7 +100,7 @@ function start(token) {
   const wall = new WallMap($("wall-map"), $("wallmap-note"));
   const charts = new Charts({ cf: $("cf-chart"), resultant: $("resultant-chart"), stress: $("stress-chart"), stressNote: $("stress-note") });
   const alarms = new Alarms({ alarmEl: $("alarm"), bannerEl: $("connection-banner"), muteBtn: $("mute"), readoutEl: $("readout") });
-  const readout = new Readout();
+  const readout = new Readout(null);
   jog = new JogPad(api, {
     panel: $("jog-panel"),
     buttons: { insert: $("jog-insert"), retract: $("jog-retract"), cw: $("jog-rotate-cw"), ccw: $("jog-rotate-ccw") },
@@ -129,6 +145,8 @@ function start(token) {
   };
 
   socket = new LiveSocket(token);
+  readout.clock = socket.clock;
+  alarms.setAge(() => readout.age());
   socket.onAuthFailed = (reason) => signOut(`the live stream refused the token: ${reason}`);
   socket.onStatus((status) => {
     stats.connected = status.connected;

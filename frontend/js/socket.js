@@ -1,6 +1,9 @@
 // The one module that owns the websocket /ws/live: connect, heartbeat, reconnect with backoff,
 // dispatch by message type. Components subscribe with on(type, fn) and read `status`.
-// Every message gets `_arrived` = performance.now() at receipt (for frame-to-paint times).
+// Every message gets `_arrived` = performance.now() at receipt (for frame-to-paint times);
+// `clock` tells the age of a message's captured_unix_s on the service's clock.
+
+import { ServerClock } from "./clock.js";
 
 const BACKOFF_MS = [500, 1000, 2000, 4000, 8000, 10000];
 const SILENCE_MS = 4000;      // no message for this long while open: the link is dead
@@ -16,6 +19,7 @@ export class LiveSocket {
     this.retryTimer = null;
     this.stopped = false;
     this.lastMessageAt = 0;
+    this.clock = new ServerClock();
     this.status = {
       connected: false,        // hello received on the current socket
       state: "connecting",     // connecting | open | down
@@ -79,6 +83,11 @@ export class LiveSocket {
       return;
     }
     message._arrived = arrived;
+    if (message.type === "hello") {
+      this.clock.reset();
+      this.clock.observe(message.server_unix_s);
+    }
+    this.clock.observe(message.captured_unix_s);
     if (message.type === "hello") {
       this.attempt = 0;
       this._set({ connected: true, state: "open", since: new Date(), reason: "", retryAt: null, attempt: 0 });

@@ -1,5 +1,6 @@
 // window.lumenforce: the page's live statistics, read by the browser tests (keep the shape):
-// {connected, role, framesPainted, frameToPaintMs[], serverLatencyMs[], lastFrame}.
+// {connected, role, framesPainted, frameToPaintMs[], serverLatencyMs[], lastFrame,
+//  lastFrameAgeMs}.
 
 const KEEP = 300;
 
@@ -10,6 +11,7 @@ export const stats = {
   frameToPaintMs: [],   // performance.now() at paint minus the frame message's arrival (ms)
   serverLatencyMs: [],  // the frame's latency_ms as the server reported it (capture -> send)
   lastFrame: null,      // the newest frame message
+  lastFrameAgeMs: null, // its age on the service's clock (capture -> now), as shown
 };
 window.lumenforce = stats;
 

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import csv
 import io
+import json
 import os
 import re
 import shutil
@@ -428,6 +429,46 @@ def test_the_connection_banner_shows_when_the_websocket_is_cut(dashboard, servic
     state["cut"] = False  # let the next reconnect through
     page.wait_for_function("() => window.lumenforce.connected === true", timeout=20_000)
     banner.wait_for(state="hidden", timeout=10_000)
+
+
+def test_frames_that_stop_coming_are_shown_as_not_live(dashboard, service, artifacts):
+    """Frames held back on the way (the link stays up: robot and health still arrive) age on
+    the page: the frame age counts up, the force panels grey and the banner says NOT LIVE;
+    when frames flow again the page is live again."""
+    state: dict[str, Any] = {"hold": False}
+
+    def route(ws: Any) -> None:
+        server = ws.connect_to_server()
+
+        def from_server(message: Any) -> None:
+            if (state["hold"] and isinstance(message, str)
+                    and json.loads(message).get("type") == "frame"):
+                return
+            ws.send(message)
+
+        server.on_message(from_server)
+
+    service.insertion_between(90.0, 200.0)
+    session: Session = dashboard("viewer", before_goto=lambda p: p.route_web_socket(
+        re.compile(r"/ws/live"), route))
+    page = session.page
+    wait_painted(page, 10)
+    age = by_id(page, "frame-age")
+    assert re.fullmatch(r"\d+ ms", age.inner_text().strip()), age.inner_text()
+    assert number_in(age.inner_text()) < 1000, age.inner_text()
+    assert not page.evaluate("document.body.classList.contains('stale')")
+    state["hold"] = True
+    page.wait_for_function("() => document.body.classList.contains('stale')", timeout=10_000)
+    banner = by_id(page, "connection-banner")
+    banner.wait_for(state="visible", timeout=10_000)
+    assert "NOT LIVE" in banner.inner_text(), banner.inner_text()
+    assert number_in(age.inner_text()) > 1000, age.inner_text()
+    assert page.evaluate("window.lumenforce.connected") is True  # stale, not disconnected
+    page.screenshot(path=str(artifacts / "not-live.png"))
+    state["hold"] = False
+    page.wait_for_function("() => !document.body.classList.contains('stale')", timeout=10_000)
+    banner.wait_for(state="hidden", timeout=10_000)
+    assert session.console.errors == []
 
 
 def test_dashboard_screenshot_for_the_readme(dashboard, service, artifacts):

@@ -45,12 +45,20 @@ class Envelope:
 
     def __init__(self, message: dict[str, Any]) -> None:
         self.key = message_key(message)
+        self.published_unix_s = time.time()
+        # every message says when what it carries was captured (a frame: its camera time;
+        # anything else: now), so that a client can tell a stale number from a live one
+        message.setdefault("captured_unix_s", round(self.published_unix_s, 6))
         self.message = message
         try:
             self.text = json.dumps(message, separators=(",", ":"), allow_nan=False)
         except (TypeError, ValueError) as exc:
             raise HubError(f"{self.key} message is not plain JSON ({exc})") from None
-        self.published_unix_s = time.time()
+
+    @property
+    def captured_unix_s(self) -> float:
+        value = self.message.get("captured_unix_s")
+        return float(value) if isinstance(value, int | float) else self.published_unix_s
 
 
 class Subscription:
@@ -60,6 +68,7 @@ class Subscription:
         self._slots: dict[str, Envelope] = {}
         self._ready = asyncio.Event()
         self.superseded = 0  # messages replaced before this client took them
+        self.stale_dropped = 0  # streamed messages too old to send when their turn came
         self.delivered = 0
         self.closed = False
 

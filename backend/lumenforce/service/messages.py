@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import base64
 import math
+import time
 from collections.abc import Sequence
 from typing import Any
 
@@ -21,7 +22,7 @@ from ..core.fem.profile import ArcProfile
 from ..devices.protocols import FTSample, RobotTelemetry
 from ..sim.trial import RESULTANT_COLUMNS
 
-ALARM_KINDS = ("cf_limit", "device", "connection")
+ALARM_KINDS = ("cf_limit", "device", "connection", "monitor", "storage")
 
 
 def num(value: Any, digits: int = 6) -> float | None:
@@ -181,7 +182,8 @@ def robot_row(telemetry: RobotTelemetry) -> dict[str, Any]:
 
 def alarm_message(kind: str, active: bool, message: str, since_unix_s: float | None,
                   device: str | None = None) -> dict[str, Any]:
-    """An "alarm" message; kind cf_limit, device or connection (device: which one)."""
+    """An "alarm" message; kind cf_limit, device (which one), connection, monitor (no analysed
+    frame for too long) or storage (the recorder cannot keep up or drops rows)."""
     if kind not in ALARM_KINDS:
         raise ValueError(f"alarm kind must be one of {ALARM_KINDS}, got {kind!r}")
     out = {"type": "alarm", "kind": kind, "active": bool(active), "message": message,
@@ -231,8 +233,9 @@ def cf_map_message(points_mm: np.ndarray, f_N: np.ndarray,
 
 def hello_message(role: str, wall_mm: Sequence[np.ndarray], cf_limit_n: float
                   ) -> dict[str, Any]:
-    """The first message on a connection: the client's role, the vessel wall polylines and
-    the CF limit."""
-    return {"type": "hello", "role": role,
+    """The first message on a connection: the client's role, the service's clock (unix s:
+    with the messages' captured_unix_s the client tells their age), the vessel wall
+    polylines and the CF limit."""
+    return {"type": "hello", "role": role, "server_unix_s": num(time.time()),
             "wall_mm": [np.round(np.asarray(p, float), 3).tolist() for p in wall_mm],
             "cf_limit_N": num(cf_limit_n)}

@@ -91,3 +91,54 @@ def test_dashboard_url_carries_the_operator_token(service):
     url = service.runtime.dashboard_url()
     assert url.startswith("http://127.0.0.1:8000/?token=")
     assert url.endswith(service.token(Role.operator))
+
+
+def test_a_page_of_another_origin_is_refused_and_this_one_taken(service):
+    from starlette.websockets import WebSocketDisconnect
+
+    token = service.token(Role.viewer)
+    with pytest.raises(WebSocketDisconnect) as refused:
+        with service.client.websocket_connect(f"/ws/live?token={token}",
+                                              headers={"origin": "http://evil.example"}) as ws:
+            ws.receive_json()
+    assert refused.value.code == 1008 and "origin" in refused.value.reason
+    with service.client.websocket_connect(f"/ws/live?token={token}",
+                                          headers={"origin": "http://testserver"}) as ws:
+        assert ws.receive_json()["type"] == "hello"
+
+
+def test_every_message_says_when_its_data_was_captured(service):
+    token = service.token(Role.viewer)
+    with service.client.websocket_connect(f"/ws/live?token={token}") as ws:
+        hello = ws.receive_json()
+        assert abs(hello["server_unix_s"] - time.time()) < 5
+        seen = _collect(ws, {"frame", "ft", "robot", "health"})
+    for kind, message in seen.items():
+        assert isinstance(message["captured_unix_s"], float), kind
+        assert time.time() - message["captured_unix_s"] < 10, kind
+    assert seen["frame"]["captured_unix_s"] <= time.time()
+
+
+def test_the_stale_rule_drops_old_streamed_data_and_keeps_state():
+    from lumenforce.service.routes.live import STALE_S, is_stale
+
+    now = 1_000_000.0
+    assert is_stale("frame", now - STALE_S - 0.01, now)
+    assert is_stale("image", now - 5.0, now) and is_stale("ft", now - 5.0, now)
+    assert not is_stale("frame", now - STALE_S + 0.01, now)
+    assert not is_stale("robot", now - 60.0, now) and not is_stale("alarm", now - 60.0, now)
+
+
+async def test_the_hub_stamps_what_it_publishes_and_keeps_a_given_stamp():
+    from lumenforce.service.hub import Hub
+
+    hub = Hub()
+    old = time.time() - 30.0
+    async with hub.subscribe(replay=False) as sub:
+        hub.publish({"type": "frame", "captured_unix_s": old})
+        hub.publish({"type": "robot"})
+        envelopes = await sub.next_envelopes(1.0)
+    by_type = {e.message["type"]: e for e in envelopes}
+    assert by_type["frame"].captured_unix_s == old
+    assert abs(by_type["robot"].captured_unix_s - time.time()) < 5.0
+    assert '"captured_unix_s"' in by_type["robot"].text
