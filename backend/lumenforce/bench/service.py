@@ -134,7 +134,9 @@ async def _client_swarm(url: str, n: int, duration_s: float) -> None:
             latencies.clear()
             print(chunk, flush=True)
             if health:
-                print(json.dumps(health[0].get("loop", {})), flush=True)
+                loop = dict(health[0].get("loop", {}))
+                loop["at_unix_s"] = health[0].get("captured_unix_s")
+                print(json.dumps(loop), flush=True)
 
     ready, count = asyncio.Event(), [0]
     tasks = [asyncio.create_task(client(ready, count)) for _ in range(n)]
@@ -163,6 +165,20 @@ def _drive(service: ServeProcess, stop: threading.Event, insertion_mm_s: float,
                                                   "rotation_deg_s": direction * rotation_deg_s})
             stop.wait(0.1)
         operator.post("/api/robot/stop")
+
+
+def _loop_rates(before: dict[str, Any], after: dict[str, Any], clients: int, elapsed_s: float,
+                latencies: list[float]) -> tuple[float, float]:
+    """The loop's frame rate and dropped frames over a window, from two health messages (by
+    their own capture stamps: health comes at ~1 Hz, a short window may see the same one
+    twice); else the loop's own rate, else the deliveries per client."""
+    have = all(d.get(k) is not None for d in (before, after) for k in ("frames", "at_unix_s"))
+    if have and float(after["at_unix_s"]) > float(before["at_unix_s"]):
+        span_s = float(after["at_unix_s"]) - float(before["at_unix_s"])
+        return ((float(after["frames"]) - float(before["frames"])) / span_s,
+                float(after.get("dropped_frames", 0)) - float(before.get("dropped_frames", 0)))
+    fps = float(after.get("loop_fps") or len(latencies) / max(clients, 1) / elapsed_s)
+    return fps, 0.0
 
 
 def _p(values: list[float], q: float) -> float:
@@ -222,13 +238,7 @@ def run_service_bench(echo: Callable[[str], None] = print, seconds: float = 10.0
             lat = swarm.take()
             stats = swarm.health or {}
             camera_fps = stats.get("camera_fps", camera_fps)
-            if before.get("frames") is not None and stats.get("frames") is not None:
-                loop_fps = (float(stats["frames"]) - float(before["frames"])) / elapsed
-                dropped = float(stats.get("dropped_frames", 0)) - float(
-                    before.get("dropped_frames", 0))
-            else:
-                loop_fps = float(stats.get("loop_fps") or len(lat) / clients / elapsed)
-                dropped = float(stats.get("dropped_frames") or 0)
+            loop_fps, dropped = _loop_rates(before, stats, clients, elapsed, lat)
             window = {"p50_ms": _p(lat, 50), "p99_ms": _p(lat, 99), "loop_fps": loop_fps,
                       "dropped_frames": dropped, "deliveries": float(len(lat))}
             windows.append(window)
