@@ -383,7 +383,7 @@ def test_an_over_limit_force_shows_the_alarm(dashboard, service, artifacts):
     alarm = by_id(page, "alarm")
     assert alarm.count() == 0 or not alarm.is_visible(), "an alarm before any limit"
     try:
-        service.set_safety(0.0001, stop_on_limit=False)
+        service.set_safety(0.001, stop_on_limit=False)  # the lowest limit allowed: 1 mN
         service.jog_for(1.0, 10.0)  # push the wire in: its contacts exceed the tiny limit
         page.wait_for_function(
             "() => window.lumenforce.lastFrame && window.lumenforce.lastFrame.contacts.length"
@@ -395,7 +395,7 @@ def test_an_over_limit_force_shows_the_alarm(dashboard, service, artifacts):
         # it names the limit in force, not the one the page knew before the change
         page.wait_for_function(
             "() => document.querySelector('[data-testid=alarm]').textContent"
-            ".includes('0.0001')", timeout=5_000)
+            ".includes('0.0010')", timeout=5_000)
     finally:
         service.set_safety(5.0, stop_on_limit=True)
     alarm.wait_for(state="hidden", timeout=10_000)  # the force fell below the limit again

@@ -149,4 +149,4 @@ def test_a_too_large_kernel_in_trial_toml_is_refused_before_any_work(tmp_path):
                            str(tmp_path / "v.avi"), "--config", str(config),
                            "--out", str(tmp_path / "out")],
                           capture_output=True, text=True, timeout=60)
-    assert "segmentation.blur_ksize: must be in [1, 31] px, got 2001" in _one_line(proc)
+    assert "segmentation.blur_ksize: must be odd and in [1, 31] px, got 2001" in _one_line(proc)

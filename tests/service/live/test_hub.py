@@ -9,6 +9,13 @@ import pytest
 from lumenforce.service.hub import Hub, HubError
 
 
+def _unstamped(message: dict) -> dict:
+    """A delivered message without the hub's capture stamp (tested on its own below)."""
+    message = dict(message)
+    assert isinstance(message.pop("captured_unix_s"), float)
+    return message
+
+
 async def test_a_slow_client_gets_only_the_newest_message_of_each_type():
     hub = Hub()
     async with hub.subscribe() as sub:
@@ -17,7 +24,8 @@ async def test_a_slow_client_gets_only_the_newest_message_of_each_type():
         hub.publish({"type": "frame", "frame": 7})
         hub.publish({"type": "ft", "k": 100})
         got = await sub.next(1.0)
-    assert got == [{"type": "frame", "frame": 7}, {"type": "ft", "k": 100}]  # oldest first
+    assert [_unstamped(m) for m in got] == [{"type": "frame", "frame": 7},
+                                            {"type": "ft", "k": 100}]  # oldest first
     assert sub.superseded == 100
 
 
@@ -39,7 +47,7 @@ async def test_new_subscribers_get_the_state_messages_but_not_old_frames():
     async with hub.subscribe() as sub:
         got = await sub.next(1.0)
     assert [m["type"] for m in got] == ["robot", "alarm"]
-    assert hub.latest("frame") == {"type": "frame", "frame": 1}
+    assert _unstamped(hub.latest("frame")) == {"type": "frame", "frame": 1}
     assert hub.clients == 0
 
 
@@ -75,8 +83,8 @@ async def test_next_times_out_with_nothing():
 
 async def test_text_is_encoded_once_and_nan_is_refused():
     hub = Hub()
-    envelope = hub.publish({"type": "ft", "f_N": 0.5})
-    assert envelope.text == '{"type":"ft","f_N":0.5}'
+    envelope = hub.publish({"type": "ft", "f_N": 0.5, "captured_unix_s": 12.5})
+    assert envelope.text == '{"type":"ft","f_N":0.5,"captured_unix_s":12.5}'
     with pytest.raises(HubError, match="ft"):
         hub.publish({"type": "ft", "f_N": math.nan})
     with pytest.raises(HubError, match="type"):
@@ -87,5 +95,5 @@ async def test_publish_without_subscribers_only_keeps_the_latest():
     hub = Hub()
     for k in range(10):
         hub.publish({"type": "robot", "k": k})
-    assert hub.latest("robot") == {"type": "robot", "k": 9}
+    assert _unstamped(hub.latest("robot")) == {"type": "robot", "k": 9}
     await asyncio.sleep(0)
