@@ -21,6 +21,7 @@ from fastapi.staticfiles import StaticFiles
 
 from lumenforce import __version__
 from lumenforce.analysis.config import TrialConfigError
+from lumenforce.core import limits
 from lumenforce.devices.protocols import DeviceError, DeviceStateError, DeviceValueError
 from lumenforce.errors import FieldError, LumenForceError
 from lumenforce.service.http_edges import (
@@ -78,6 +79,38 @@ def _where(loc: tuple[Any, ...]) -> str:
     return ".".join(parts) if parts else "body"
 
 
+# what a refused key means to the one who sent it (beyond pydantic's words)
+_KEY_HINTS = {
+    "roadmap": "the roadmap is recaptured with POST /api/config/roadmap, not set here",
+}
+_VALUE_HINTS = {
+    "blur_ksize": f"must be an odd number of pixels in {limits.BLUR_KSIZE_PX.describe()}",
+}
+_UNIONS = {
+    # a body that is one of several shapes: say what the shapes are, then the problem
+    ("ScaleCalibrationIn", "HomographyCalibrationIn"):
+        "give exactly one of mm_per_px (a number, mm per pixel) and homography (a 3x3 "
+        "matrix: three rows of three numbers, pixels -> mm)",
+}
+
+
+def _problem(err: dict[str, Any]) -> str:
+    loc = tuple(err.get("loc", ()))
+    where = _where(loc)
+    key = str(loc[-1]) if loc else ""
+    if err.get("type") == "missing" and loc == ("body",):
+        return "body: a JSON body is required"
+    if err.get("type") == "extra_forbidden":
+        hint = _KEY_HINTS.get(key, "not one of this request's keys")
+        return f"{where}: unknown key ({hint})"
+    if key in _VALUE_HINTS and err.get("type") != "missing":
+        return f"{where}: {_VALUE_HINTS[key]} (got {err.get('input')!r})"
+    if err.get("type") == "value_error" and "error" in (err.get("ctx") or {}):
+        return f"{where}: {err['ctx']['error']}"  # ours: it names the value
+    got = f" (got {err['input']!r})" if "input" in err and err["type"] != "missing" else ""
+    return f"{where}: {err.get('msg', 'invalid')}{got}"
+
+
 def describe_request_error(exc: RequestValidationError) -> tuple[int, str]:
     """(status, message): malformed JSON is a 400, everything else a 422 naming the field."""
     errors = list(exc.errors())
@@ -85,19 +118,16 @@ def describe_request_error(exc: RequestValidationError) -> tuple[int, str]:
         if err.get("type") == "json_invalid":
             reason = (err.get("ctx") or {}).get("error", "invalid JSON")
             return status.HTTP_400_BAD_REQUEST, f"malformed JSON body: {reason}"
-    parts = []
-    for err in errors[:3]:
-        where = _where(tuple(err.get("loc", ())))
-        got = f" (got {err['input']!r})" if "input" in err and err["type"] != "missing" else ""
-        if err.get("type") == "missing" and tuple(err.get("loc", ())) == ("body",):
-            parts.append("body: a JSON body is required")
-            continue
-        if err.get("type") == "value_error" and "error" in (err.get("ctx") or {}):
-            parts.append(f"{where}: {err['ctx']['error']}")  # ours: it names the value
-            continue
-        parts.append(f"{where}: {err.get('msg', 'invalid')}{got}")
+    lead = ""
+    for members, text in _UNIONS.items():
+        tagged = [e for e in errors if len(e.get("loc", ())) > 1 and e["loc"][1] in members]
+        if tagged:
+            lead = f"body: {text}: "
+            for e in tagged:  # the member's name is no field of the body
+                e["loc"] = (e["loc"][0], *e["loc"][2:])
+    parts = [_problem(err) for err in errors[:3]]
     more = f" (and {len(errors) - 3} more problem(s))" if len(errors) > 3 else ""
-    return status.HTTP_422_UNPROCESSABLE_CONTENT, "; ".join(parts)[:2000] + more
+    return status.HTTP_422_UNPROCESSABLE_CONTENT, (lead + "; ".join(parts))[:2000] + more
 
 
 def _install_error_handlers(app: FastAPI) -> None:
