@@ -29,6 +29,7 @@ import numpy as np
 
 from ..core.profiles import get_profile
 from ..sim.camera_view import PhantomCamera
+from ..sim.distance_grid import smooth_wall_polylines_mm
 from ..sim.navigation import GuidewireSimulator, NavigationSettings, SimulationError, WireState
 from ..sim.phantom import Phantom
 from ..sim.phantom_library import get_phantom
@@ -87,7 +88,8 @@ class TwinEngine:
         self.sim = factory(self.phantom, material, NavigationSettings(mu=sim_cfg.mu))
         self.mm_per_px = float(sim_cfg.mm_per_px)
         size = frame_size_px(config)
-        self.view = PhantomCamera(self.phantom, self.mm_per_px, size_px=size)
+        self.view = PhantomCamera(self.phantom, self.mm_per_px, size_px=size,
+                                  wire_radius_mm=self.sim.radius_mm)
         self._rng = np.random.default_rng(sim_cfg.seed)
         self._roadmap_rng = np.random.default_rng(sim_cfg.seed + 1)
         access = np.asarray(self.phantom.access_point_mm, float)
@@ -113,6 +115,11 @@ class TwinEngine:
         """Pixel [x, y] where the analysis window starts (BASE_OFFSET_MM past the access)."""
         px = self.view.mm_to_px(self.base_mm[None, :])[0]
         return float(px[0]), float(px[1])
+
+    def wall_polylines_mm(self) -> list[np.ndarray]:
+        """The vessel walls (each (n, 2) mm, image frame) the physics pushes the wire off and
+        the camera draws (`distance_grid.smooth_wall_polylines_mm`)."""
+        return smooth_wall_polylines_mm(self.phantom, self.sim.radius_mm)
 
     def roadmap(self) -> np.ndarray:
         """The empty vessel image (H, W) uint8 with sensor noise."""
@@ -184,7 +191,7 @@ def worker_main(conn: Connection, config: RigConfig, insertion_mm: float, rotati
                 shm_name: str, slots: int, sim_factory: SimulatorFactory | None,
                 parent_pid: int, strict: bool = True) -> None:
     """The worker process: builds the engine at the pose, renders it into slot 0, answers
-    ("ready", StepReply, base_px) (or ("error", message)), then serves requests:
+    ("ready", StepReply, base_px, wall polylines) (or ("error", message)), then serves requests:
     ("step", insertion_mm, rotation_deg, slot) -> ("step", StepReply) with the frame in slot;
     ("roadmap",) -> ("roadmap", image); ("close",) ends it. A bug in a request is answered
     with ("fail", message) and the worker goes on."""
@@ -200,7 +207,8 @@ def worker_main(conn: Connection, config: RigConfig, insertion_mm: float, rotati
         except Exception as exc:
             conn.send(("error", f"{type(exc).__name__}: {exc}"))
             return
-        conn.send(("ready", engine.reply(render_s=render_s), engine.base_px()))
+        conn.send(("ready", engine.reply(render_s=render_s), engine.base_px(),
+                   engine.wall_polylines_mm()))
         while True:
             if not conn.poll(PARENT_CHECK_S):
                 if not _parent_alive(parent_pid):

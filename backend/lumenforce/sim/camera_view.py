@@ -3,9 +3,12 @@
 Same look as :mod:`render` (RenderStyle: gray levels, sub-pixel edges, Gaussian optical blur,
 the fixed illumination field, Gaussian sensor noise), but the static scene (lumen, blur,
 illumination) is computed once per camera, and a frame only touches a band of pixels around
-the wire. The wire is drawn already blurred: its profile across the centerline (a box of the
-wire width, times the pixel box, convolved with the blur Gaussian) is tabulated against the
-exact distance of each band pixel to the polyline, and composited over the blurred scene.
+the wire. The lumen drawn is the one the physics uses: the wall of the phantom's smoothed
+distance field that the simulated wire meets (`distance_grid.WireWall`), not the sharp
+outline, whose ostium corners lie ~0.2 mm off it. The wire is drawn already blurred: its
+profile across the centerline (a box of the wire width, times the pixel box, convolved with
+the blur Gaussian) is tabulated against the exact distance of each band pixel to the
+polyline, and composited over the blurred scene.
 
 Pixel frame: pixel (row i, col j) has its centre at origin_mm + (j, i) * mm_per_px; pixel
 coordinates [x, y] = [col, row].
@@ -16,7 +19,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from .phantom import Phantom, lumen_mask, signed_distance
+from .distance_grid import phantom_grid, wire_wall
+from .phantom import Phantom
 from .render import RenderStyle, _illumination, densify
 
 _LUT_STEP = 1.0 / 128.0  # px, distance resolution of the wire profile table
@@ -65,15 +69,17 @@ def tip_profile(width_px: float, blur_sigma_px: float, half_px: float) -> np.nda
 
 
 class PhantomCamera:
-    """Camera over a phantom: roadmap(rng) and frame(wire_mm, rng) give (H, W) uint8 images."""
+    """Camera over a phantom: roadmap(rng) and frame(wire_mm, rng) give (H, W) uint8 images.
+    wire_radius_mm: the simulated wire's, whose contacts the lumen edge is drawn at."""
 
     def __init__(self, phantom: Phantom, mm_per_px: float = 0.2,
                  size_px: tuple[int, int] = (1080, 1920),
                  origin_mm: tuple[float, float] = (0.0, 0.0),
-                 style: RenderStyle | None = None) -> None:
+                 style: RenderStyle | None = None, wire_radius_mm: float = 0.0) -> None:
         if mm_per_px <= 0:
             raise ValueError(f"mm_per_px must be > 0, got {mm_per_px}")
         self.phantom = phantom
+        self.wire_radius_mm = float(wire_radius_mm)
         self.mm_per_px = float(mm_per_px)
         self.shape = (int(size_px[0]), int(size_px[1]))
         self.origin_mm = np.asarray(origin_mm, dtype=np.float64).reshape(2)
@@ -107,16 +113,19 @@ class PhantomCamera:
     # --- static scene -----------------------------------------------------------------------
     def _lumen_cover(self) -> np.ndarray:
         """Lumen fraction (H, W) float32 of each pixel: 0.5 - signed distance (px) of its centre
-        to the lumen outline, clipped to [0, 1], near the edge; the inside mask elsewhere."""
-        mask = lumen_mask(self.phantom, self.mm_per_px, self.shape,
-                          (float(self.origin_mm[0]), float(self.origin_mm[1])))
-        cover = (mask > 0).astype(np.float32)
-        kernel = np.ones((5, 5), np.uint8)
-        rows, cols = np.nonzero(cv2.dilate(mask, kernel) != cv2.erode(mask, kernel))
-        if len(rows):
-            sd_mm, _ = signed_distance(self.phantom, self.px_to_mm(np.column_stack([cols, rows])))
-            cover[rows, cols] = np.clip(0.5 - sd_mm / self.mm_per_px, 0.0, 1.0)
-        return cover
+        to the wall, clipped to [0, 1]. The wall is the physics' (`phantom_grid`, its corners
+        rounded as the wire feels them): where a wire of wire_radius_mm is stopped (0: the zero
+        level set), so that a wire the physics presses against it is drawn touching it."""
+        grid = phantom_grid(self.phantom)
+        sd_mm = grid.raster(self.mm_per_px, self.shape,
+                            (float(self.origin_mm[0]), float(self.origin_mm[1])))
+        # the edge band: half a pixel, a grid cell (the raster's 1/32-cell weights) and the
+        # radius (the met wall's standoff at corners is a fraction of it)
+        half = 0.5 * self.mm_per_px + grid.step_mm + self.wire_radius_mm
+        rows, cols = np.nonzero(np.abs(sd_mm) < half)
+        wall = wire_wall(self.phantom, self.wire_radius_mm)
+        sd_mm[rows, cols] = wall.distance(self.px_to_mm(np.column_stack([cols, rows])))
+        return np.clip(np.float32(0.5) - sd_mm / np.float32(self.mm_per_px), 0.0, 1.0)
 
     # --- frames -----------------------------------------------------------------------------
     def _wire_band(self, wire_px: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -28,19 +28,8 @@ from ..core.fem.profile import ArcProfile
 from ..core.fem.start import hermite_resample
 from ..core.profiles import rotated_material
 from ..errors import LumenForceError
-from .distance_grid import DistanceGrid, distance_grid
+from .distance_grid import phantom_grid
 from .phantom import Phantom, closed_ends
-
-_GRIDS: dict[int, tuple[Phantom, DistanceGrid]] = {}
-
-
-def _grid_of(phantom: Phantom) -> DistanceGrid:
-    """The phantom's smooth distance field, built once per phantom (a few seconds)."""
-    cached = _GRIDS.get(id(phantom))
-    if cached is None or cached[0] is not phantom:
-        cached = (phantom, distance_grid(phantom))
-        _GRIDS[id(phantom)] = cached
-    return cached[1]
 
 DistanceFn = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]]
 
@@ -121,7 +110,7 @@ class GuidewireSimulator:
         access = np.asarray(phantom.access_point_mm, dtype=float)
         self.frame = BaseFrame((float(access[0]), float(access[1])),
                                math.atan2(direction[1], direction[0]))
-        self._distance = distance or _grid_of(phantom).query
+        self._distance = distance or phantom_grid(phantom).query
         ea = material.get("ea_N")
         self.ea_n = float(ea) if ea is not None else 4.0e4 * math.pi * (2 * self.radius_mm)**2 / 4
         kga = material.get("kga_N")

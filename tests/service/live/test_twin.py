@@ -11,9 +11,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from lumenforce.core.profiles import get_profile
 from lumenforce.devices.protocols import Camera, DeviceError, ForceSensor, Robot
 from lumenforce.service.config import rig_config_from_dict
 from lumenforce.service.twin import DigitalTwin, TwinWorkerError
+from lumenforce.sim.distance_grid import wire_wall
 from lumenforce.sim.navigation import GuidewireSimulator, SimulationError
 
 CONFIG = rig_config_from_dict({"simulation": {"mm_per_px": 0.4}}, environ={})
@@ -74,7 +76,11 @@ def test_devices_implement_the_protocols(twin):
     np.testing.assert_allclose(twin.base_px(), expected / 0.4)
     roadmap = twin.roadmap()
     assert roadmap.shape == (540, 960) and roadmap.dtype == np.uint8
-    assert len(twin.wall_polylines_mm()) >= 2
+    walls = twin.wall_polylines_mm()
+    assert len(walls) >= 2
+    # the reported walls are the physics' (and the camera's): where it stops the twin's wire
+    radius_mm = 0.5 * get_profile(CONFIG.simulation.profile).case_fields()["diameter_mm"]
+    assert np.abs(wire_wall(p, radius_mm).distance(np.vstack(walls))).max() < 1e-3
     worker = twin.status()["worker"]
     assert worker["mode"] == "process" and worker["alive"] and worker["pid"] != os.getpid()
     assert (SHM_DIR / worker["shm_name"]).exists()
