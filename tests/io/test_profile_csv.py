@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from lumenforce.core.bending import ei_from_bending
+from lumenforce.core.fem.profile import ArcProfile
 from lumenforce.errors import LumenForceError
 from lumenforce.io.profile_csv import (
     CsvFormatError,
@@ -64,6 +65,15 @@ def test_read_ei_profile_minimal_header_case_insensitive_and_sorted(tmp_path):
     assert read_ei_profile_csv(p) == [[0.0, 8.0], [50.0, 40.0], [150.0, 300.0]]
 
 
+def test_read_ei_profile_with_a_step(tmp_path):
+    """Two rows at one distance: EI jumps there, the tip side first; the order is kept."""
+    p = _write(tmp_path, "distance_from_tip_mm,ei_Nmm2\n0,8\n10,8\n10,300\n150,300\n")
+    table = read_ei_profile_csv(p)
+    assert table == [[0.0, 8.0], [10.0, 8.0], [10.0, 300.0], [150.0, 300.0]]
+    ei = ArcProfile.from_tip_table(np.array(table), 200.0)
+    assert ei(np.array([190.0 - 1e-9, 190.0 + 1e-9])) == pytest.approx([300.0, 8.0])
+
+
 def test_extra_columns_and_bom_allowed(tmp_path):
     p = tmp_path / "b.csv"
     p.write_text("note," + HEADER.replace(",trial", ",trial,operator")
@@ -115,8 +125,12 @@ def test_bending_csv_empty(tmp_path, text):
         ("distance_from_tip_mm,ei_Nmm2\n0,8\n10,-3\n", 3, "ei_Nmm2", "> 0"),
         ("distance_from_tip_mm,ei_Nmm2\n-1,8\n", 2, "distance_from_tip_mm", "negative"),
         ("distance_from_tip_mm,ei_Nmm2\n0,8\n50,x\n", 3, "ei_Nmm2", "not a number"),
-        ("distance_from_tip_mm,ei_Nmm2\n50,40\n0,8\n50,41\n", 4, "distance_from_tip_mm",
-         "duplicate distance 50.0 (also on line 2)"),
+        ("distance_from_tip_mm,ei_Nmm2\n50,40\n0,8\n50,41\n", 3, "distance_from_tip_mm",
+         "a table with a step (at 50.0 mm) must list its rows by non-decreasing distance"),
+        ("distance_from_tip_mm,ei_Nmm2\n0,8\n50,40\n50,41\n# c\n50,42\n", 6,
+         "distance_from_tip_mm", "a third row at distance 50.0 mm (also line 3 and line 4)"),
+        ("distance_from_tip_mm,ei_Nmm2\n0,8\n0,9\n", 3, "distance_from_tip_mm",
+         "duplicate distance 0 mm (also line 2)"),
     ],
 )
 def test_ei_profile_csv_errors(tmp_path, text, line, column, needle):

@@ -23,6 +23,7 @@ import numpy as np
 
 from lumenforce.core import limits
 from lumenforce.core.bending import BendingProfile, BendingTests, ei_from_bending
+from lumenforce.core.fem.profile import tip_table_problem
 from lumenforce.errors import LumenForceError
 
 BENDING_COLUMNS = ("position_from_tip_mm", "span_mm", "force_N", "deflection_mm")
@@ -122,7 +123,8 @@ def read_ei_profile_csv(path: StrPath) -> list[list[float]]:
 
     Needs columns ``distance_from_tip_mm`` and ``ei_Nmm2`` (case-insensitive, so ``EI_Nmm2``
     works); others are ignored. Validates distance >= 0, EI > 0, both within their physical
-    bounds (core.limits), no duplicate distances.
+    bounds (core.limits). Two rows at one distance are a step of EI there (the tip side
+    first; the file must then be in non-decreasing distance order); three are refused.
     """
     dcol, ecol = EI_COLUMNS[0], EI_COLUMNS[1]
     header, rows = _read_table(path, (dcol, ecol))
@@ -140,12 +142,10 @@ def read_ei_profile_csv(path: StrPath) -> list[list[float]]:
                 raise CsvFormatError(path, line, col,
                                      f"must be in {bound.describe()}, got {value!r}")
         table.append((d, ei, line))
-    table.sort(key=lambda r: r[0])
-    for (d0, _, l0), (d1, _, l1) in zip(table, table[1:], strict=False):
-        if d1 == d0:
-            first, second = sorted((l0, l1))
-            raise CsvFormatError(path, second, dcol,
-                                 f"duplicate distance {d1!r} (also on line {first})")
+    problem = tip_table_problem([d for d, _, _ in table], lambda j: f"line {table[j][2]}")
+    if problem is not None:
+        raise CsvFormatError(path, table[problem[0]][2], dcol, problem[1])
+    table.sort(key=lambda r: r[0])  # stable: the two rows of a step keep their order
     return [[d, ei] for d, ei, _ in table]
 
 

@@ -100,7 +100,8 @@ def test_contact_found_where_the_wire_passes_the_wall_point_from_a_poor_guess():
     ({"length_mm": -5.0}, "length_mm"),
     ({"length_mm": "long"}, "length_mm"),
     ({"ei_profile": [[0, 8.0], [50, 0.0]]}, "ei_profile[1][1]"),
-    ({"ei_profile": [[0, 8.0], [0, 9.0]]}, "ei_profile"),
+    ({"ei_profile": [[0, 8.0], [0, 9.0]]}, "ei_profile[1][0]"),  # a step at the tip
+    ({"ei_profile": [[0, 8.0], [50, 9.0], [50, 30.0], [50, 40.0]]}, "ei_profile[3][0]"),
     ({"ei_profile": []}, "ei_profile"),
     ({"ei_profile": [[0, float("nan")]]}, "ei_profile[0][1]"),
     ({"elements": 0}, "elements"),

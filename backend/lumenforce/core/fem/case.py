@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 import numbers
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -12,6 +12,7 @@ import numpy as np
 from ...errors import CaseError
 from .. import limits
 from ..limits import Bound
+from .profile import tip_table_problem
 
 NITINOL_E_MPA = 4.0e4  # N/mm^2; nitinol core, mid-range of the austenite/martensite moduli
 DEFAULT_DIAMETER_MM = 0.89  # 0.035 inch guidewire
@@ -25,7 +26,8 @@ _KEYS = {"length_mm", "elements", "ei_profile", "ea_N", "kga_N", "diameter_mm", 
 @dataclass(frozen=True)
 class BeamCase:
     """A validated case. Arrays: loads (k, 3) [s, fx, fy]; prescribed (k, 3) [s, x, y];
-    contacts (k, 5) [s_guess, x, y, nx, ny] with unit normals; profiles (k, 2) by tip distance."""
+    contacts (k, 5) [s_guess, x, y, nx, ny] with unit normals; profiles (k, 2) by tip distance;
+    contact_held (k,): contacts whose touching point is held at s_guess (no sliding)."""
 
     length_mm: float
     elements: int
@@ -38,6 +40,7 @@ class BeamCase:
     prescribed: np.ndarray
     contacts: np.ndarray
     initial: dict[str, Any] | None
+    contact_held: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
 
 
 def _is_number(value: Any) -> bool:
@@ -68,7 +71,8 @@ def _check_bound(x: float, field: str, bound: Bound) -> None:
 
 
 def _table(value: Any, field: str, *, positive_values: bool, bound: Bound) -> np.ndarray:
-    """A [[distance_from_tip_mm, value], ...] table, validated and sorted by distance.
+    """A [[distance_from_tip_mm, value], ...] table, validated and sorted by distance; two rows
+    at one distance are a step (`profile.tip_table_problem`).
     (Plain Python: for the few rows of a profile it is several times faster than numpy.)"""
     if not isinstance(value, list | tuple) or len(value) == 0:
         raise CaseError(field, "must be a non-empty list of [distance_from_tip_mm, value] pairs")
@@ -85,10 +89,10 @@ def _table(value: Any, field: str, *, positive_values: bool, bound: Bound) -> np
         _check_bound(d, f"{field}[{i}][0]", limits.DISTANCE_FROM_TIP_MM)
         _check_bound(v, f"{field}[{i}][1]", bound)
         rows.append((d, v))
-    rows.sort(key=lambda r: r[0])
-    for a, b in zip(rows, rows[1:], strict=False):
-        if a[0] == b[0]:
-            raise CaseError(field, f"duplicate distance from the tip {a[0]} mm")
+    problem = tip_table_problem([r[0] for r in rows], lambda j: f"{field}[{j}]")
+    if problem is not None:
+        raise CaseError(f"{field}[{problem[0]}][0]", problem[1])
+    rows.sort(key=lambda r: r[0])  # stable: the two rows of a step keep their order
     return np.array(rows, dtype=float)
 
 
@@ -147,6 +151,26 @@ def _explain_point_error(item: Any, where: str, keys: tuple[str, ...]) -> None:
     raise CaseError(f"{where}.{extra[0]}", f"unknown key (expected {', '.join(keys)})")
 
 
+def _held_flags(value: Any) -> tuple[Any, np.ndarray]:
+    """The contacts without their optional "held" key, and the flags (False when absent): a
+    held contact touches at its s_mm (the wire's end pressed into the wall), it does not
+    slide to the wire's closest point."""
+    if not isinstance(value, list | tuple):
+        return value, np.zeros(0, bool)
+    items, flags = [], []
+    for i, item in enumerate(value):
+        if isinstance(item, dict) and "held" in item:
+            flag = item["held"]
+            if not isinstance(flag, bool | np.bool_):
+                raise CaseError(f"contacts[{i}].held", f"must be true or false, got {flag!r}")
+            item = {k: v for k, v in item.items() if k != "held"}
+            flags.append(bool(flag))
+        else:
+            flags.append(False)
+        items.append(item)
+    return items, np.array(flags, bool)
+
+
 def parse_case(case: Any) -> BeamCase:
     """Validate a case dict (see the solve_case contract); raise CaseError naming the field."""
     if not isinstance(case, dict):
@@ -180,8 +204,8 @@ def parse_case(case: Any) -> BeamCase:
     rest = case.get("rest_curvature")
     rest_table = None if rest is None else _table(rest, "rest_curvature", positive_values=False,
                                                   bound=limits.REST_CURVATURE_PER_MM)
-    contacts = _points(case.get("contacts"), "contacts", ("s_mm", "x_mm", "y_mm", "nx", "ny"),
-                       length)
+    raw_contacts, held = _held_flags(case.get("contacts"))
+    contacts = _points(raw_contacts, "contacts", ("s_mm", "x_mm", "y_mm", "nx", "ny"), length)
     norms = np.hypot(contacts[:, 3], contacts[:, 4])
     if np.any(norms < 1e-9):
         i = int(np.flatnonzero(norms < 1e-9)[0])
@@ -203,4 +227,5 @@ def parse_case(case: Any) -> BeamCase:
         prescribed=_points(case.get("prescribed"), "prescribed", ("s_mm", "x_mm", "y_mm"), length),
         contacts=contacts,
         initial=initial,
+        contact_held=held,
     )

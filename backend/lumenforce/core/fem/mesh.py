@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .profile import ArcProfile, bending_flexibility
+from .profile import ArcProfile, bending_flexibility, split_at
 
 
 @dataclass(frozen=True)
@@ -93,13 +93,17 @@ def build_model(
         angle = np.zeros_like(s)
         chords = np.column_stack([arc0, np.zeros_like(arc0)])
     else:
-        # Simpson's rule on the unit tangent: the angle is at most quadratic in s on an element
-        both = curvature.integral(np.concatenate([s, 0.5 * (s1 + s2)]))
-        angle, mid = both[: len(s)], both[len(s):]
-        sixth = arc0 / 6.0
-        chords = np.column_stack([
-            sixth * (np.cos(angle[:-1]) + 4.0 * np.cos(mid) + np.cos(angle[1:])),
-            sixth * (np.sin(angle[:-1]) + 4.0 * np.sin(mid) + np.sin(angle[1:]))])
+        # Simpson's rule on the unit tangent (the angle is at most quadratic in s on an
+        # element), on each side of a step of the curvature inside one
+        angle = curvature.integral(s)
+        start, end, owner = split_at(curvature.steps_mm, s1, s2)
+        a0, a1, mid = np.split(curvature.integral(np.concatenate(
+            [start, end, 0.5 * (start + end)])), 3)
+        sixth = (end - start) / 6.0
+        chords = np.zeros((len(arc0), 2))
+        np.add.at(chords, owner, np.column_stack([
+            sixth * (np.cos(a0) + 4.0 * np.cos(mid) + np.cos(a1)),
+            sixth * (np.sin(a0) + 4.0 * np.sin(mid) + np.sin(a1))]))
     rest_xy = np.vstack([[0.0, 0.0], np.cumsum(chords, axis=0)])
     chord0 = np.hypot(chords[:, 0], chords[:, 1])
     beta0 = np.arctan2(chords[:, 1], chords[:, 0])
