@@ -345,6 +345,32 @@ def bench_sim(
     run_sim_bench(repeats=repeats, echo=typer.echo)
 
 
+@bench_app.command("twin")
+def bench_twin(
+    all_trials: Annotated[bool, typer.Option("--all", help="All four cannulations in both "
+                                             "phantoms (default: a ~10 min subset).")] = False,
+    mu: Annotated[float, typer.Option(help="Wire-wall friction coefficient.")] = 0.05,
+    seed: Annotated[int, typer.Option(help="Sensor and image noise seed.")] = 0,
+    jobs: Annotated[int | None, typer.Option(help="Trials at a time (default: the cores).")
+                    ] = None,
+    keep: Annotated[Path | None, typer.Option(help="Keep the simulated trials and their "
+                                              "analyses in this folder.")] = None,
+) -> None:
+    """Force fidelity of image-to-force on the twin.
+
+    Scripted cannulations simulated, their videos analysed, the estimates scored against
+    the truth by force band; with each trial's maximal CF and its jitter."""
+    from .bench.twin import ALL_TRIALS, DEFAULT_TRIALS, run_twin_bench
+    from .core.limits import FRICTION_MU
+
+    if not FRICTION_MU.contains(mu):
+        raise UsageFailure(f"--mu must be in {FRICTION_MU.describe()}, got {mu}")
+    if jobs is not None and jobs < 1:
+        raise UsageFailure(f"--jobs must be >= 1, got {jobs}")
+    run_twin_bench(ALL_TRIALS if all_trials else DEFAULT_TRIALS, mu=mu, seed=seed, jobs=jobs,
+                   keep=keep, echo=typer.echo)
+
+
 @bench_app.command("noise")
 def bench_noise(
     sigma_mm: Annotated[float, typer.Option(help="Point noise (standard deviation, mm).")] = 0.05,

@@ -141,7 +141,10 @@ def test_a_roadmap_showing_the_wire_is_flagged_and_its_outline_is_not_a_wall(tmp
     assert any("shows a wire" in w for w in warnings)
     # no contact is made up from the wire's own outline in the roadmap
     assert read_csv(tmp_path / "out" / "contacts.csv") == []
-    assert read_csv(tmp_path / "out" / "frames.csv")[0]["status"] == "ok"
+    # and with the walls it touches unseen, the free model cannot take the bent wire's
+    # shape: the frame says its forces may be wrong instead of reporting none as fact
+    frame = read_csv(tmp_path / "out" / "frames.csv")[0]
+    assert frame["status"] == "suspect" and float(frame["shape_maxe_mm"]) > 2.0
 
 
 def test_pinned_contacts_run_through_the_same_pipeline(tmp_path):
@@ -153,3 +156,22 @@ def test_pinned_contacts_run_through_the_same_pipeline(tmp_path):
     assert {f["status"] for f in frames} <= {"ok", "no_convergence"}
     rows = read_csv(tmp_path / "out" / "contacts.csv")
     assert rows and all(float(r["f_N"]) >= 0 for r in rows)
+
+
+def test_a_frame_whose_model_misses_the_wire_is_flagged_shown_and_not_counted(tmp_path,
+                                                                             monkeypatch):
+    """With a shape tolerance no model meets, every frame is "suspect": its contacts are
+    written (shown), its message says by how much the model misses, and the summary's force
+    and shape figures leave it out."""
+    import lumenforce.analysis.pipeline as pipeline
+
+    scene = image_scene(SEPARATED_SPECS[0])
+    video, config = write_trial(tmp_path, scene, frames=2)
+    monkeypatch.setattr(pipeline, "SHAPE_TOLERANCE_MM", 0.0)
+    summary = analyze_video(video, config, tmp_path / "out", fps=30.0, warn=lambda m: None)
+    frames = read_csv(tmp_path / "out" / "frames.csv")
+    assert [f["status"] for f in frames] == ["suspect", "suspect"]
+    assert all(int(f["n_contacts"]) == len(scene.truth) for f in frames)
+    assert len(read_csv(tmp_path / "out" / "contacts.csv")) == 2 * len(scene.truth)
+    assert summary["suspect_frames"] == 2 and summary["max_cf_N"] is None
+    assert summary["shape_maxe_mm"] is None

@@ -134,3 +134,19 @@ def test_summary_single_ok_frame_and_constant_force():
 def test_summary_length_mismatch():
     with pytest.raises(ValueError, match="length_mm has 1 values, expected 2"):
         summarize([0, 1], [0, 0], [1], [0, 0], [0, 0], [0, 0], fps=1)
+
+
+def test_suspect_frames_stay_out_of_the_maxima_and_are_counted():
+    """A frame whose model missed the measured wire keeps its row but none of its force or
+    shape values reach the trial's figures (its 52 mm shape error is no trial maximum)."""
+    t = [0.0, 0.1, 0.2, 0.3]
+    s = summarize(t, [0.1, 0.9, 0.1, 0.1], [50.0] * 4, [1.0, 9.0, 1.0, 1.0],
+                  [0.2, 30.0, 0.2, 0.2], [0.5, 52.6, 0.5, 0.5], fps=10,
+                  status=["ok", "suspect", "ok", "ok"])
+    assert s["max_cf_N"] == pytest.approx(0.1) and s["shape_maxe_mm"] == pytest.approx(0.5)
+    assert s["mean_deflection_mm"] == pytest.approx(1.0)
+    assert s["shape_rmse_mm"] == pytest.approx(0.2)
+    assert s["cf_time_integral_Ns"] == pytest.approx(0.1 * 0.3)  # bridged over the gap
+    assert s["suspect_frames"] == 1 and s["frames"] == 4
+    with pytest.raises(ValueError, match="status has 3 values"):
+        summarize(t, [0.1] * 4, *[[1.0] * 4] * 4, fps=10, status=["ok"] * 3)

@@ -77,14 +77,30 @@ def _strongest(rows: list[Mapping[str, float]]) -> tuple[int, float, float, floa
     return (int(r["frame"]), float(r["x_mm"]), float(r["y_mm"]), float(r["f_N"]))
 
 
-def compare_contacts(truth_rows: Sequence[Mapping[str, float]],
-                     estimate_rows: Sequence[Mapping[str, float]], match_mm: float = MATCH_MM,
-                     min_truth_n: float = MIN_TRUTH_N) -> Comparison:
-    """Match each frame's truth contacts to its estimates (one to one, nearest first, within
-    match_mm) and compare their normal forces."""
+@dataclass(frozen=True)
+class Matches:
+    """Matched contact pairs (arrays over the pairs): frame, true and estimated normal force
+    (N) and the estimate's distance (mm); truth: how many truth contacts there were."""
+
+    frame: np.ndarray
+    truth_fn_n: np.ndarray
+    estimate_fn_n: np.ndarray
+    distance_mm: np.ndarray
+    truth: int
+
+    @property
+    def rel_error(self) -> np.ndarray:
+        return (self.estimate_fn_n - self.truth_fn_n) / self.truth_fn_n
+
+
+def match_contacts(truth_rows: Sequence[Mapping[str, float]],
+                   estimate_rows: Sequence[Mapping[str, float]], match_mm: float = MATCH_MM,
+                   min_truth_n: float = MIN_TRUTH_N) -> Matches:
+    """Match each frame's truth contacts (fn >= min_truth_n) to its estimates: one to one,
+    the assignment of least total distance, a pair kept within match_mm."""
     truth = [r for r in truth_rows if r["fn_N"] >= min_truth_n]
     estimates = _by_frame(estimate_rows)
-    errors = []
+    pairs: list[tuple[int, float, float, float]] = []
     for frame, rows in _by_frame(truth).items():
         found = estimates.get(frame, [])
         if not found:
@@ -95,11 +111,22 @@ def compare_contacts(truth_rows: Sequence[Mapping[str, float]],
         ti, ei = linear_sum_assignment(distance)
         for i, j in zip(ti, ei, strict=True):
             if distance[i, j] <= match_mm:
-                errors.append((found[j]["fn_N"] - rows[i]["fn_N"]) / rows[i]["fn_N"])
-    err = np.array(errors)
+                pairs.append((frame, rows[i]["fn_N"], found[j]["fn_N"], distance[i, j]))
+    cols = np.array(pairs, dtype=float).reshape(-1, 4).T
+    return Matches(cols[0].astype(int), cols[1], cols[2], cols[3], len(truth))
+
+
+def compare_contacts(truth_rows: Sequence[Mapping[str, float]],
+                     estimate_rows: Sequence[Mapping[str, float]], match_mm: float = MATCH_MM,
+                     min_truth_n: float = MIN_TRUTH_N) -> Comparison:
+    """Match each frame's truth contacts to its estimates (one to one, nearest first, within
+    match_mm) and compare their normal forces."""
+    matches = match_contacts(truth_rows, estimate_rows, match_mm, min_truth_n)
+    err = matches.rel_error
+    truth = [r for r in truth_rows if r["fn_N"] >= min_truth_n]
     truth_max, estimate_max = _strongest(truth), _strongest(list(estimate_rows))
     return Comparison(
-        truth=len(truth), matched=len(err),
+        truth=matches.truth, matched=len(err),
         median_rel_error=float(np.median(np.abs(err))) if len(err) else math.nan,
         p90_rel_error=float(np.percentile(np.abs(err), 90)) if len(err) else math.nan,
         median_signed_error=float(np.median(err)) if len(err) else math.nan,

@@ -25,7 +25,10 @@ CONTACT_COLUMNS = ("frame", "t_s", "contact_id", "s_mm", "x_mm", "y_mm", "fx_N",
 """contacts.csv: one row per contact and frame (SI-ish units: s, mm, N)."""
 FRAME_COLUMNS = ("frame", "t_s", "status", "length_mm", "tip_x_mm", "tip_y_mm", "n_contacts",
                  "max_f_N", "max_stress_MPa", "shape_rmse_mm", "shape_maxe_mm", "seconds")
-"""frames.csv: one row per frame; status ok, no_wire, no_convergence, ..."""
+"""frames.csv: one row per frame; status ok, suspect (forces shown, the model misses the
+measured wire by more than the shape tolerance), no_wire, no_convergence, ..."""
+SUSPECT = "suspect"
+WITH_FORCES = ("ok", SUSPECT)  # statuses whose frames carry contact forces
 SUMMARY_KEYS = ("frames", "fps", "duration_s", "max_cf_N", "mean_cf_N", "cf_time_integral_Ns",
                 "max_length_mm", "mean_length_mm", "mean_deflection_mm", "shape_rmse_mm",
                 "shape_maxe_mm")
@@ -116,7 +119,7 @@ def _values(a: Sequence[float | None] | np.ndarray, n: int, name: str) -> np.nda
 
 def summarize(t_s: Sequence[float], max_f_n: Sequence[float | None], length_mm: Sequence,
               deflection_mm: Sequence, shape_rmse_mm: Sequence, shape_maxe_mm: Sequence,
-              fps: float) -> dict:
+              fps: float, status: Sequence[str] | None = None) -> dict:
     """Summary of a run from per-frame values (None/NaN where a frame has no value).
 
     ``max_f_n`` is each frame's maximal CF [N]: 0 for an ok frame without contacts, NaN for a
@@ -126,6 +129,8 @@ def summarize(t_s: Sequence[float], max_f_n: Sequence[float | None], length_mm: 
     the time span of those frames (the single value if only one); max/mean_length_mm and
     mean_deflection_mm over frames with a value; shape_rmse_mm = sqrt(mean(rmse^2)) (pooled
     RMS, equal weight per frame); shape_maxe_mm = max over frames. Missing -> None.
+    With `status` (per frame), a frame flagged "suspect" (its model missed the measured wire)
+    counts in none of the force, deflection and shape figures; suspect_frames counts them.
     """
     t = np.asarray(t_s, dtype=float).reshape(-1)
     n = t.size
@@ -134,6 +139,12 @@ def summarize(t_s: Sequence[float], max_f_n: Sequence[float | None], length_mm: 
     defl = _values(deflection_mm, n, "deflection_mm")
     rmse = _values(shape_rmse_mm, n, "shape_rmse_mm")
     maxe = _values(shape_maxe_mm, n, "shape_maxe_mm")
+    suspect = (np.zeros(n, bool) if status is None
+               else np.array([s == SUSPECT for s in status], dtype=bool))
+    if suspect.shape != (n,):
+        raise ValueError(f"summary: status has {suspect.size} values, expected {n}")
+    for a in (cf, defl, rmse, maxe):
+        a[suspect] = np.nan
 
     def pick(a: np.ndarray, fn: Any) -> float | None:
         a = a[np.isfinite(a)]
@@ -159,16 +170,17 @@ def summarize(t_s: Sequence[float], max_f_n: Sequence[float | None], length_mm: 
         "mean_deflection_mm": pick(defl, np.mean),
         "shape_rmse_mm": pick(rmse, lambda a: math.sqrt(float(np.mean(a**2)))),
         "shape_maxe_mm": pick(maxe, np.max),
+        "suspect_frames": int(suspect.sum()),
     }
 
 
 def write_summary(path: str | Path, t_s: Sequence[float], max_f_n: Sequence[float | None],
                   length_mm: Sequence, deflection_mm: Sequence, shape_rmse_mm: Sequence,
-                  shape_maxe_mm: Sequence, fps: float, extra: Mapping[str, Any] | None = None
-                  ) -> dict:
+                  shape_maxe_mm: Sequence, fps: float, extra: Mapping[str, Any] | None = None,
+                  status: Sequence[str] | None = None) -> dict:
     """Compute :func:`summarize`, add ``extra`` keys, write it as JSON (null for missing)."""
     summary = summarize(t_s, max_f_n, length_mm, deflection_mm, shape_rmse_mm, shape_maxe_mm,
-                        fps)
+                        fps, status)
     summary.update(extra or {})
     path = Path(path)
     try:

@@ -14,29 +14,23 @@ import cv2
 import numpy as np
 
 from ..core.calibration import Calibration
-from ..core.fem import solve_case
-from ..core.fem.frame import result_to_world
-from ..core.model_prep import (
-    MeasuredContact,
-    MeasuredWire,
-    build_case,
-    contact_deflections,
-    contact_forces_world,
-    shape_error,
-)
+from ..core.inverse import InverseFit, solve_frame
+from ..core.model_prep import MeasuredContact, MeasuredWire, contact_deflections
 from ..core.profiles import rotated_material
 from ..core.segmentation import segment_frame, vessel_boundary
 from ..core.segmentation.roadmap import clean_roadmap
 from ..core.segmentation.types import FrameSegmentation, SegmentationParams
 from ..core.tracking import ContactTracker
 from ..errors import ConvergenceError
+from .outputs import SUSPECT
 
 
 @dataclass
 class FrameResult:
     """One analysed frame. contacts: dicts with contact_id, s_mm, x_mm, y_mm, fx_N, fy_N, f_N,
     fn_N, ft_N (image mm frame) and point_px; shape_mm: the FEM shape [s, x, y] (image mm
-    frame) or None; status "ok", "no_wire" or "no_convergence" (message says why)."""
+    frame) or None; status "ok", "suspect" (forces given, but the model misses the measured
+    wire by more than SHAPE_TOLERANCE_MM), "no_wire" or "no_convergence" (message says why)."""
 
     index: int
     t_s: float
@@ -55,25 +49,7 @@ class FrameResult:
     message: str = ""
 
 
-PLAUSIBLE_RMSE_MM = 2.0  # a model shape farther than this from the measured one is suspect
-PULL_TOLERANCE_N = 2e-3  # a wall force more negative than this (the wall pulling) is no contact
-MAX_DROPPED = 4
-
-
-@dataclass
-class _Fit:
-    """One inverse solve: the result, per used contact its force (image frame), the used
-    contacts' indices into the measured ones, the model shape [s, x, y] (image frame), the
-    case, the shape errors against the measurement, and how many contacts were dropped."""
-
-    solved: dict[str, Any]
-    forces: list[dict[str, float]]
-    used: list[int]
-    world_shape: np.ndarray
-    case: dict[str, Any]
-    rmse_mm: float
-    maxe_mm: float
-    dropped: int
+SHAPE_TOLERANCE_MM = 2.0  # a model farther than this anywhere from the measured wire is suspect
 
 
 class FrameAnalyzer:
@@ -124,55 +100,15 @@ class FrameAnalyzer:
             point = self.plane.points_to_mm(np.asarray(c.point_px, float)[None, :])[0]
             normal = self.plane.vectors_to_mm(np.asarray(c.point_px, float)[None, :],
                                               np.asarray(c.normal, float)[None, :])[0]
-            contacts.append(MeasuredContact(float(s_mm[c.index]), point, normal))
-        return MeasuredWire(centerline, s_mm, tuple(contacts))
+            contacts.append(MeasuredContact(float(s_mm[c.index]), point, normal, c.at_tip))
+        proximal = seg.centerline.proximal_px
+        return MeasuredWire(centerline, s_mm, tuple(contacts),
+                            self.plane.points_to_mm(proximal) if len(proximal) else
+                            np.zeros((0, 2)))
 
-    def _solve(self, measured: MeasuredWire, material: dict[str, Any]) -> _Fit:
-        """The inverse solve on the physical branch: warm from the previous frame when that
-        gives a plausible fit (no wall pulling on the wire, the model shape on the measured
-        one), else from the geometric start; the better of the two otherwise."""
-        starts = [self._previous, None] if self._previous is not None else [None]
-        best: _Fit | None = None
-        error: ConvergenceError | None = None
-        for start in starts:
-            try:
-                fit = self._fit(measured, material, start)
-            except ConvergenceError as exc:
-                error = exc
-                continue
-            if not fit.dropped and fit.rmse_mm <= PLAUSIBLE_RMSE_MM:
-                return fit
-            if best is None or (fit.dropped, fit.rmse_mm) < (best.dropped, best.rmse_mm):
-                best = fit
-        if best is None:
-            assert error is not None
-            raise error
-        return best
-
-    def _fit(self, measured: MeasuredWire, material: dict[str, Any],
-             start: dict[str, Any] | None) -> _Fit:
-        """Solve with the measured contacts; a wall cannot pull, so while some contact's
-        normal force is below -PULL_TOLERANCE_N the most negative one is dropped (it was not
-        touching: a corner or a wire only grazing the wall) and the rest re-solved."""
-        keep = list(range(len(measured.contacts)))
-        dropped = 0
-        while True:
-            subset = replace(measured, contacts=tuple(measured.contacts[i] for i in keep))
-            case, frame, used_subset = build_case(subset, material, self.kind, start)
-            solved = solve_case(case)
-            solved.pop("initial", None)
-            forces = contact_forces_world(solved, frame, subset, used_subset, self.kind)
-            used = [keep[i] for i in used_subset]
-            pulling = [k for k, f in enumerate(forces) if f["fn_N"] < -PULL_TOLERANCE_N]
-            if self.kind != "wall" or not pulling or dropped >= MAX_DROPPED:
-                world = np.asarray(result_to_world(solved, frame)["shape"])
-                rmse, maxe = shape_error(measured, world)
-                return _Fit(solved, forces, used, world, case, rmse, maxe,
-                            dropped + len(pulling))
-            worst = min(pulling, key=lambda k: forces[k]["fn_N"])
-            keep.remove(used[worst])
-            dropped += 1
-            start = solved
+    def _solve(self, measured: MeasuredWire, material: dict[str, Any]) -> InverseFit:
+        """The inverse solve, warm from the previous frame when it has one."""
+        return solve_frame(measured, material, self.kind, self._previous)
 
     def analyze(self, frame_gray: np.ndarray, index: int, t_s: float,
                 rotation_deg: float | None = None) -> FrameResult:
@@ -216,6 +152,10 @@ class FrameAnalyzer:
         result.max_f_N = max((f["f_N"] for f in contacts), default=0.0)
         result.max_stress_MPa = float(solved["max_stress_MPa"])
         result.shape_rmse_mm, result.shape_maxe_mm = fit.rmse_mm, fit.maxe_mm
+        if fit.maxe_mm > SHAPE_TOLERANCE_MM:
+            result.status = SUSPECT
+            result.message = (f"the model misses the measured wire by up to {fit.maxe_mm:.1f} mm"
+                              f" (tolerance {SHAPE_TOLERANCE_MM:g} mm): its forces may be wrong")
         deflections = contact_deflections(fit.case)
         result.deflection_mm = float(deflections.mean()) if len(deflections) else math.nan
         result.seconds = time.perf_counter() - t0

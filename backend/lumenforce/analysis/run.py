@@ -13,7 +13,7 @@ import numpy as np
 from ..core.calibration import Calibration
 from ..errors import LumenForceError
 from .config import TrialConfig, load_trial_config
-from .outputs import CONTACT_COLUMNS, FRAME_COLUMNS, CsvLog, write_summary
+from .outputs import CONTACT_COLUMNS, FRAME_COLUMNS, WITH_FORCES, CsvLog, write_summary
 from .overlay import OverlayWriter
 from .pipeline import FrameAnalyzer, FrameResult
 from .telemetry import load_robot_track
@@ -31,7 +31,7 @@ def calibration_of(config: TrialConfig) -> Calibration:
 def _frame_row(r: FrameResult) -> dict[str, Any]:
     return {"frame": r.index, "t_s": r.t_s, "status": r.status, "length_mm": r.length_mm,
             "tip_x_mm": r.tip_mm[0], "tip_y_mm": r.tip_mm[1],
-            "n_contacts": len(r.contacts) if r.status == "ok" else None,
+            "n_contacts": len(r.contacts) if r.status in WITH_FORCES else None,
             "max_f_N": r.max_f_N, "max_stress_MPa": r.max_stress_MPa,
             "shape_rmse_mm": r.shape_rmse_mm, "shape_maxe_mm": r.shape_maxe_mm,
             "seconds": r.seconds}
@@ -80,6 +80,7 @@ def analyze_video(video: Path, config_path: Path, out_dir: Path, overlay: Path |
                             ) from None
     per_frame: dict[str, list[float]] = {k: [] for k in (
         "t_s", "max_f_N", "length_mm", "deflection_mm", "shape_rmse_mm", "shape_maxe_mm")}
+    statuses: list[str] = []
     contact_rows: list[dict[str, Any]] = []
     writer = OverlayWriter(overlay, frames.fps, frames.size) if overlay is not None else None
     failure: Exception | None = None
@@ -111,6 +112,7 @@ def analyze_video(video: Path, config_path: Path, out_dir: Path, overlay: Path |
                                ("shape_rmse_mm", result.shape_rmse_mm),
                                ("shape_maxe_mm", result.shape_maxe_mm)):
                 per_frame[key].append(value)
+            statuses.append(result.status)
             if writer is not None:
                 _draw(writer, gray, result, analyzer)
             count += 1
@@ -127,7 +129,7 @@ def analyze_video(video: Path, config_path: Path, out_dir: Path, overlay: Path |
     summary = write_summary(out_dir / "summary.json", per_frame["t_s"], per_frame["max_f_N"],
                             per_frame["length_mm"], per_frame["deflection_mm"],
                             per_frame["shape_rmse_mm"], per_frame["shape_maxe_mm"], frames.fps,
-                            extra)
+                            extra, statuses)
     _plots(out_dir, contact_rows, analyzer)
     if failure is not None:
         raise failure
@@ -143,7 +145,7 @@ def _draw(writer: OverlayWriter, gray: np.ndarray, result: FrameResult,
         direction = _mm_vector_to_px(analyzer.plane, c["point_px"], (c["fx_N"], c["fy_N"]))
         contacts.append((tuple(c["point_px"]), tuple(direction), c["f_N"], c["contact_id"]))
     label = f"frame {result.index}  {result.status}"
-    if result.status == "ok" and not math.isnan(result.max_f_N):
+    if result.status in WITH_FORCES and not math.isnan(result.max_f_N):
         label += f"  max CF {result.max_f_N:.3f} N"
     writer.write(gray, centerline, analyzer.boundary.edges, contacts, label)
 

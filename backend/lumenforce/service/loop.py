@@ -22,6 +22,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from ..analysis.config import TrialConfig
+from ..analysis.outputs import WITH_FORCES
 from ..analysis.pipeline import FrameAnalyzer, FrameResult
 from ..analysis.run import calibration_of
 from ..core.cf_map import WallForceMap
@@ -346,7 +347,7 @@ class LiveLoop:
         rotation = self._rotation()
         result = analyzer.analyze(frame.image, frame.index, frame.t_s, rotation)
         self._last_image = (frame.index, frame.image)
-        ok = result.status == "ok"
+        ok = result.status in WITH_FORCES  # a suspect frame's force still raises the alarm
         over = ok and math.isfinite(result.max_f_N) and result.max_f_N > self.cf_limit_n
         centerline = None
         seg = result.segmentation

@@ -16,7 +16,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from ..analysis.outputs import CONTACT_COLUMNS
+from ..analysis.outputs import CONTACT_COLUMNS, WITH_FORCES
 from ..analysis.telemetry import ROBOT_COLUMNS
 from ..core.fem.profile import ArcProfile
 from ..devices.protocols import FTSample, RobotTelemetry
@@ -101,7 +101,7 @@ def frame_message(result: Any, *, captured_unix_s: float, latency_ms: float,
                   centerline_mm: np.ndarray | None, stress: np.ndarray | None,
                   over_limit: bool, recording_trial: int | None) -> dict[str, Any]:
     """The "frame" message of one FrameResult (see the module docstring for units)."""
-    ok = result.status == "ok"
+    ok = result.status in WITH_FORCES
     contacts = [{"id": int(c["contact_id"]), "x_mm": num(c["x_mm"], 4),
                  "y_mm": num(c["y_mm"], 4), "fx_N": num(c["fx_N"]), "fy_N": num(c["fy_N"]),
                  "f_N": num(c["f_N"]), "fn_N": num(c["fn_N"]), "ft_N": num(c["ft_N"]),
@@ -128,7 +128,7 @@ def frame_message(result: Any, *, captured_unix_s: float, latency_ms: float,
 def frame_row(result: Any, latency_ms: float) -> dict[str, Any]:
     """The recorder's frame row: frames.csv columns + deflection_mm, sum_fx_N, sum_fy_N,
     latency_ms (NaN -> None)."""
-    ok = result.status == "ok"
+    ok = result.status in WITH_FORCES
     sum_fx, sum_fy = contact_sum(result.contacts) if ok else (None, None)
     row = {"frame": int(result.index), "t_s": result.t_s, "status": result.status,
            "length_mm": result.length_mm, "tip_x_mm": result.tip_mm[0],

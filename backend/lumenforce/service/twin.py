@@ -60,8 +60,8 @@ from ..devices.protocols import (
 from ..devices.sim_camera import SimulatedCamera
 from ..devices.sim_ft import SimulatedForceSensor
 from ..devices.sim_robot import SimulatedRobot
-from ..sim.phantom import wall_polylines_mm
 from ..sim.phantom_library import get_phantom
+from ..sim.truth import TWIN_CONTACT_DISTANCE_PX
 from .config import RigConfig
 from .twin_worker import (
     SimulatorFactory,
@@ -256,6 +256,7 @@ class _LocalLink:
         self.frames = [np.zeros(frame_size_px(config), np.uint8) for _ in range(FRAME_SLOTS)]
         self.initial = self.engine.reply(render_s=self.engine.render(self.frames[0]))
         self.base_px = self.engine.base_px()
+        self.walls_mm = self.engine.wall_polylines_mm()
         self._lock = threading.Lock()
 
     @property
@@ -305,6 +306,7 @@ class _ProcessLink:
                 raise TwinWorkerError(f"the digital twin worker could not start: {answer[1]}")
             self.initial: StepReply = answer[1]
             self.base_px: tuple[float, float] = answer[2]
+            self.walls_mm: list[np.ndarray] = answer[3]
             self.frames = slot_views(self._shm, size, FRAME_SLOTS)
         except BaseException:
             child.close()
@@ -433,6 +435,7 @@ class DigitalTwin:
         self._pose = (0.0, 0.0)  # the simulator's (insertion_mm, rotation_deg)
         self._link: _Link | None = self._open_link(float(insertion_mm), 0.0, strict=True)
         self._base_px = self._link.base_px
+        self._walls_mm = self._link.walls_mm
         self._latest_slot = 0  # the frame buffer camera.grab() hands out
         self._available_unix: dict[int, float] = {}
         self._camera_due = 0  # frames due so far
@@ -481,15 +484,20 @@ class DigitalTwin:
         sections where the rig config gives them."""
         cfg = self.config
         base = self.base_px()
+        segmentation = cfg.segmentation
+        if "contact_distance_px" not in segmentation.model_fields_set:
+            segmentation = segmentation.model_copy(
+                update={"contact_distance_px": TWIN_CONTACT_DISTANCE_PX})
         return TrialConfig(
             calibration=cfg.calibration or CalibrationConfig(mm_per_px=self.mm_per_px),
             base=cfg.base or BaseConfig(point_px=[base[0], base[1]]),
             guidewire=cfg.guidewire or GuidewireConfig(profile=cfg.simulation.profile),
-            segmentation=cfg.segmentation, model=cfg.model)
+            segmentation=segmentation, model=cfg.model)
 
     def wall_polylines_mm(self) -> list[np.ndarray]:
-        """The vessel walls as polylines (each (n, 2) mm, image frame)."""
-        return [np.asarray(p, float) for p in wall_polylines_mm(self.phantom)]
+        """The vessel walls as polylines (each (n, 2) mm, image frame): the physics' walls, as
+        the camera draws them (computed once, by the worker)."""
+        return [p.copy() for p in self._walls_mm]
 
     def wire_mm(self) -> np.ndarray:
         """The wire as drawn: (n, 2) mm from the image edge (sheath) to the tip."""

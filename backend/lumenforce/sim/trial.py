@@ -23,7 +23,7 @@ from .camera_view import PhantomCamera
 from .navigation import GuidewireSimulator, NavigationSettings, WireState
 from .phantom import get_phantom
 from .scenarios import get_scenario, run_scenario
-from .truth import truth_contacts
+from .truth import TWIN_CONTACT_DISTANCE_PX, truth_contacts
 
 RESULTANT_COLUMNS = ("t_s", "fx_N", "fy_N", "fz_N", "tx_Nmm", "ty_Nmm", "tz_Nmm")
 BASE_OFFSET_MM = 6.0  # the analysis window starts this far beyond the access point
@@ -47,7 +47,7 @@ def simulate_trial(phantom_name: str, scenario_name: str, out_dir: Path, *, fps:
     scenario = get_scenario(scenario_name)
     material = get_profile(profile).case_fields()
     sim = GuidewireSimulator(phantom, material, NavigationSettings(mu=mu))
-    camera = PhantomCamera(phantom, mm_per_px=mm_per_px)
+    camera = PhantomCamera(phantom, mm_per_px=mm_per_px, wire_radius_mm=sim.radius_mm)
     rng = np.random.default_rng(seed)
     out_dir.mkdir(parents=True, exist_ok=True)
     height, width = camera.shape
@@ -62,7 +62,7 @@ def simulate_trial(phantom_name: str, scenario_name: str, out_dir: Path, *, fps:
         raise TrialWriteError(f"{out_dir / 'roadmap.png'}: cannot be written")
     (out_dir / "trial.toml").write_text(trial_toml(
         mm_per_px, (float(base_px[0]), float(base_px[1])), profile, roadmap="roadmap.png",
-        telemetry="robot.csv",
+        telemetry="robot.csv", contact_distance_px=TWIN_CONTACT_DISTANCE_PX,
         header="# written by lumenforce simulate: analyse with\n"
                "#   lumenforce analyze video.mp4 --config trial.toml --out analysis\n"))
     videos = [VideoWriter(out_dir / "video.mp4", fps, (height, width))]

@@ -25,26 +25,32 @@ from .mesh import BeamModel
 
 @dataclass(frozen=True)
 class WallContact:
-    """A measured contact: wall point P (mm), inward unit normal n, first-guess arc length."""
+    """A measured contact: wall point P (mm), inward unit normal n, first-guess arc length;
+    held: the touching point stays at that arc length (the wire's end pressed into the wall)
+    instead of sliding to the wire's closest point to P."""
 
     point_mm: np.ndarray
     normal: np.ndarray
     s_guess_mm: float
+    held: bool = False
 
 
 @dataclass(frozen=True)
 class ContactSet:
-    """All contacts of a problem as arrays: wall points P (k, 2), unit normals (k, 2)."""
+    """All contacts of a problem as arrays: wall points P (k, 2), unit normals (k, 2), first
+    guesses (k,) and which are held (k,)."""
 
     points_mm: np.ndarray
     normals: np.ndarray
     s_guess_mm: np.ndarray
+    held: np.ndarray
 
     @classmethod
     def of(cls, contacts: tuple[WallContact, ...]) -> ContactSet:
         return cls(np.array([c.point_mm for c in contacts], dtype=float).reshape(-1, 2),
                    np.array([c.normal for c in contacts], dtype=float).reshape(-1, 2),
-                   np.array([c.s_guess_mm for c in contacts], dtype=float))
+                   np.array([c.s_guess_mm for c in contacts], dtype=float),
+                   np.array([c.held for c in contacts], dtype=bool))
 
     def __len__(self) -> int:
         return len(self.s_guess_mm)
@@ -115,23 +121,26 @@ def contact_terms(model: BeamModel, xy: np.ndarray, psi: np.ndarray, contacts: C
                   ) -> ContactTerms:
     """Constraint terms of every contact at its material point.
 
-    With `slide`, the material point is the wire's closest point to the wall point P, found by
-    Newton on t.(x(s) - P) = 0 from s_start_mm (moving across elements as needed, never onto
-    the clamped base); otherwise it is the material point at s_start_mm itself.
+    With `slide`, the material point of a contact that is not held is the wire's closest
+    point to the wall point P, found by Newton on t.(x(s) - P) = 0 from s_start_mm (moving
+    across elements as needed, never onto the clamped base); otherwise it is the material
+    point at s_start_mm itself.
     """
     curve = _Curve(model, xy, psi)
     rows: list[tuple] = []
-    for (nx, ny), (px, py), s0 in zip(contacts.normals.tolist(), contacts.points_mm.tolist(),
-                                      np.asarray(s_start_mm, dtype=float).tolist(), strict=True):
+    sliding = (~contacts.held).tolist() if slide else [False] * len(contacts)
+    for (nx, ny), (px, py), s0, slides in zip(
+            contacts.normals.tolist(), contacts.points_mm.tolist(),
+            np.asarray(s_start_mm, dtype=float).tolist(), sliding, strict=True):
         e, xi = _element_of(curve.s, s0)
         c = curve.control(e)
-        for _ in range(iterations if slide else 1):
+        for _ in range(iterations if slides else 1):
             w0, w1, w2 = curve.weights(xi)
             x, y = curve.point(w0, c)
             dx, dy = curve.point(w1, c)
             ddx, ddy = curve.point(w2, c)
             rx, ry = x - px, y - py
-            if not slide:
+            if not slides:
                 break
             slope = dx * rx + dy * ry
             curvature = dx * dx + dy * dy + ddx * rx + ddy * ry
@@ -159,7 +168,7 @@ def contact_terms(model: BeamModel, xy: np.ndarray, psi: np.ndarray, contacts: C
         hess = (-(w0[1]) * (nx * c[2] + ny * c[3]), -(w0[3]) * (nx * c[6] + ny * c[7]))
         phi_xi = dx * dx + dy * dy + ddx * rx + ddy * ry
         at_end = (e == curve.last and xi >= 1.0) or (e == 0 and xi <= 1e-9)
-        if not slide or at_end or abs(phi_xi) < 1e-12:
+        if not slides or at_end or abs(phi_xi) < 1e-12:
             glide = [0.0] * 6
         else:
             glide = [(a + b) / phi_xi for a, b in zip(_on_dofs(w1, rx, ry, c),

@@ -39,8 +39,10 @@ def problem_for(case: BeamCase, model: BeamModel) -> Problem:
         loads[3 * j] += fx
         loads[3 * j + 1] += fy
     nodes = np.array([model.node_index(s) for s in case.prescribed[:, 0]], dtype=int)
-    contacts = tuple(WallContact(np.array(row[1:3]), np.array(row[3:5]), float(row[0]))
-                     for row in case.contacts)
+    held = (case.contact_held if len(case.contact_held) == len(case.contacts)
+            else np.zeros(len(case.contacts), bool))
+    contacts = tuple(WallContact(np.array(row[1:3]), np.array(row[3:5]), float(row[0]),
+                                 bool(h)) for row, h in zip(case.contacts, held, strict=True))
     return Problem(model, loads, nodes, case.prescribed[:, 1:3].copy(), contacts)
 
 

@@ -26,6 +26,7 @@ SMOOTH_PX = 15  # Savitzky-Golay window (cubic) of the centerline smoothing
 FIT_POINTS = 10  # centroids the tangent and curvature are fitted to
 MAX_CURVATURE = 0.05  # 1/px, bound of the predicted curvature
 MAX_LENGTH_PX = 20000.0
+PROXIMAL_PX = 80.0  # tracked behind the base (when the wire is there) for the base tangent
 
 
 def not_found() -> Centerline:
@@ -128,6 +129,61 @@ def _tip(sampler: Sampler, points: np.ndarray, t: np.ndarray, kappa: float, u: n
     return points[-1] + ext * t + 0.5 * kappa * ext * ext * n
 
 
+def _follow(sampler: Sampler, pos: np.ndarray, t: np.ndarray, params: SegmentationParams,
+            u: np.ndarray, max_length_px: float) -> tuple[np.ndarray, np.ndarray, float]:
+    """Centroids (n, 2) from pos along the wire heading t, up to max_length_px or until more
+    than max_gap_steps windows find no wire; and the last tangent and curvature."""
+    h = params.window_half_px
+    chunks = [pos[None, :]]
+    recent = chunks[0]
+    kappa, missed, batch, total = 0.0, 0, BATCH, 1
+    while missed <= params.max_gap_steps and total * params.step_px < max_length_px:
+        s = (missed + 1 + np.arange(batch)) * params.step_px
+        centres, normals, x, y = _windows(pos, t, kappa, s, u)
+        p, on = sampler.across(x, y)
+        first, last, found = nearest_runs(on)
+        run = (last - first + 1) * SAMPLE_PX
+        c = centroids(u, p, 0.5 * (u[first] + u[last]), 0.5 * run + 1.0)
+        ok = (found & (run >= params.min_run_px) & (np.abs(c) < h - 2.0)).tolist()
+        far = (np.abs(c) > 0.25 * h).tolist()  # drifting off-centre: renew the prediction
+        keep: list[int] = []
+        for j in range(batch):
+            if not ok[j]:
+                missed += 1
+                if missed > params.max_gap_steps:
+                    break
+                continue
+            keep.append(j)
+            missed = 0
+            if far[j]:
+                break
+        drift = bool(keep) and far[keep[-1]]
+        batch = max(batch // 2, MIN_BATCH) if drift else min(batch * 2, MAX_BATCH)
+        if keep:
+            new = centres[keep] + c[keep, None] * normals[keep]
+            chunks.append(new)
+            total += len(keep)
+            recent = np.vstack([recent, new])[-FIT_POINTS:]
+            pos, t, kappa = _fit(recent, t)
+    return np.vstack(chunks), t, kappa
+
+
+def _arc_at(points: np.ndarray, s: np.ndarray, q: np.ndarray) -> float:
+    """Arc length of the point of the polyline (points (n, 2), arc lengths s) nearest q."""
+    a, b = points[:-1], points[1:]
+    d = b - a
+    t = np.clip(np.einsum("ij,ij->i", q - a, d) / np.maximum(np.einsum("ij,ij->i", d, d),
+                                                              1e-12), 0.0, 1.0)
+    near = a + t[:, None] * d
+    i = int(np.argmin(np.hypot(*(near - q).T)))
+    return float(s[i] + t[i] * (s[i + 1] - s[i]))
+
+
+def _point_at(points: np.ndarray, s: np.ndarray, s_at: np.ndarray) -> np.ndarray:
+    """Points (k, 2) of the polyline (points (n, 2), arc lengths s) at arc lengths s_at."""
+    return np.column_stack([np.interp(s_at, s, points[:, 0]), np.interp(s_at, s, points[:, 1])])
+
+
 def smooth_resample(raw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Smoothed (cubic Savitzky-Golay over SMOOTH_PX) polyline (n, 2) resampled every
     SPACING_PX, and its arc length s (n,) integrated along the smoothed curve."""
@@ -186,43 +242,27 @@ def track_centerline(frame_blurred: np.ndarray, mask: np.ndarray | float, base_p
     if start is None:
         return not_found()
     pos, t = start
-    chunks = [pos[None, :]]
-    recent = chunks[0]
-    kappa, missed, batch, total = 0.0, 0, BATCH, 1
-    while missed <= params.max_gap_steps and total * params.step_px < MAX_LENGTH_PX:
-        s = (missed + 1 + np.arange(batch)) * params.step_px
-        centres, normals, x, y = _windows(pos, t, kappa, s, u)
-        p, on = sampler.across(x, y)
-        first, last, found = nearest_runs(on)
-        run = (last - first + 1) * SAMPLE_PX
-        c = centroids(u, p, 0.5 * (u[first] + u[last]), 0.5 * run + 1.0)
-        ok = (found & (run >= params.min_run_px) & (np.abs(c) < h - 2.0)).tolist()
-        far = (np.abs(c) > 0.25 * h).tolist()  # drifting off-centre: renew the prediction
-        keep: list[int] = []
-        for j in range(batch):
-            if not ok[j]:
-                missed += 1
-                if missed > params.max_gap_steps:
-                    break
-                continue
-            keep.append(j)
-            missed = 0
-            if far[j]:
-                break
-        drift = bool(keep) and far[keep[-1]]
-        batch = max(batch // 2, MIN_BATCH) if drift else min(batch * 2, MAX_BATCH)
-        if keep:
-            new = centres[keep] + c[keep, None] * normals[keep]
-            chunks.append(new)
-            total += len(keep)
-            recent = np.vstack([recent, new])[-FIT_POINTS:]
-            pos, t, kappa = _fit(recent, t)
-    raw = np.vstack(chunks)
+    raw, t, kappa = _follow(sampler, pos, t, params, u, MAX_LENGTH_PX)
     if len(raw) > 3:
         tip = _tip(sampler, raw, t, kappa, u, h)
         if tip is not None:  # drop the last centroids at or beyond the tip
             tail = max(len(raw) - int(np.ceil((TIP_BACK_PX + h) / params.step_px)), 1)
             beyond = (raw[tail:] - tip) @ t > -0.5 * params.step_px
             raw = np.vstack([raw[:tail], raw[tail:][~beyond], tip])
+    # the wire behind the base too (towards the sheath), when it is there: the base tangent
+    # is then a fit's interior derivative, not its noisy end
+    back, _, _ = _follow(sampler, pos, -start[1], params, u, PROXIMAL_PX)
+    if len(back) > 1 and (back.shape[0] - 1) * params.step_px >= 0.5 * PROXIMAL_PX:
+        both = np.vstack([back[:0:-1], raw])
+        points, s_both = smooth_resample(both)
+        s0 = _arc_at(points, s_both, raw[0])
+        # resampled from the base both ways: uniform steps in s from 0 (the last one shorter)
+        ahead = np.arange(0.0, s_both[-1] - s0, SPACING_PX)
+        if s_both[-1] - s0 - ahead[-1] > 0.05 * SPACING_PX:
+            ahead = np.append(ahead, s_both[-1] - s0)
+        forward = _point_at(points, s_both, s0 + ahead)
+        behind = _point_at(points, s_both, s0 - np.arange(SPACING_PX, s0 + 1e-9, SPACING_PX))
+        s_fwd = ahead  # along the smoothed curve, as smooth_resample's
+        return Centerline(forward, s_fwd, found=True, proximal_px=behind.reshape(-1, 2))
     points_px, s_px = smooth_resample(raw)
     return Centerline(points_px, s_px, found=True)

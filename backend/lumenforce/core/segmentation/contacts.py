@@ -1,6 +1,8 @@
 """Wire-wall contacts: centerline samples closer to the vessel boundary than the contact
 distance, grouped into runs along one wall (split where the wire lifts off a little between
-two contacts), each represented by its closest approach."""
+two contacts), each represented by its closest approach. The normal of a contact along the
+wire is the wire's own (the wall's where it is smooth, the only one at a corner); a tip
+pressed into the wall touches with its end, and its normal is the wall's."""
 
 from __future__ import annotations
 
@@ -18,6 +20,8 @@ PROMINENCE_PX = 0.3  # a run is split between minima deeper than this (px)
 FIT_HALF_PX = 10.0  # half width of the parabola fitted around the closest approach (px)
 TIP_ZONE_PX = 6.0  # a contact run ending this close to the tip already holds the tip
 TIP_ALLOWANCE_PX = 1.5  # extra contact distance of the tip: the blur rounds it off short
+TIP_END_PX = 0.5  # a run whose end sample is this close to its closest approach touches by it
+TANGENT_HALF_PX = 4.0  # half the chord the wire's normal at a contact is taken over
 MIN_SEPARATION_PX = 3.0  # contacts closer along the wire are one (the closer to the wall)
 CROSSING_PX = 0.5  # a run whose side of the wall goes beyond this both ways is a crossing
 _SAME_WALL = 0.5  # cosine between lumen sides of points of the same wall
@@ -95,6 +99,22 @@ def _closest(s: np.ndarray, d: np.ndarray) -> int:
     return k
 
 
+def _wire_normal(pts: np.ndarray, s: np.ndarray, k: int, toward: np.ndarray) -> np.ndarray:
+    """Unit normal (2,) of the centerline at sample k (the chord over +-TANGENT_HALF_PX), on
+    the side of `toward`. A frictionless wall pushes a smooth wire along the wire's own
+    normal: where the wall is smooth the two are tangent and their normals agree, and at a
+    convex corner (an ostium's lip, a carina) the wire's normal is the only one there is; a
+    fit of the wall across the corner tilts it by 10-30 degrees."""
+    lo = int(np.searchsorted(s, s[k] - TANGENT_HALF_PX))
+    hi = min(int(np.searchsorted(s, s[k] + TANGENT_HALF_PX)), len(pts) - 1)
+    chord = pts[hi] - pts[lo]
+    length = float(np.hypot(*chord))
+    if hi <= lo or length < 1e-9:
+        return toward
+    normal = np.array([-chord[1], chord[0]]) / length
+    return normal if normal @ toward >= 0 else -normal
+
+
 def _wall_at(boundary: VesselBoundary, i: int, point: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The wall point facing point (2,) and the wall's unit normal there: from a parabola
     fitted to the boundary points of the same wall within WALL_FIT_PX of boundary point i,
@@ -134,8 +154,9 @@ def find_contacts(centerline: Centerline, boundary: VesselBoundary,
     of the nearest boundary point (a tip up to TIP_ALLOWANCE_PX farther is a contact too),
     split by wall side and between separate minima, dropped when closest within
     BASE_MARGIN_PX of the base or crossing the wall (where the wire enters the vessel). Each
-    gives its sample of closest approach, the facing point of the locally fitted wall
-    (wall_px), the wall's unit normal towards the wire and the distance (px) along it."""
+    gives its sample of closest approach (the last sample when the end touches: at_tip), the
+    facing point of the locally fitted wall (wall_px), the unit normal towards the wire (the
+    wire's normal; the fitted wall's at the tip) and the distance (px) along it."""
     pts, s = centerline.points_px, centerline.s_px
     if not centerline.found or len(pts) == 0 or len(boundary.points_px) == 0:
         return ()
@@ -165,16 +186,24 @@ def find_contacts(centerline: Centerline, boundary: VesselBoundary,
         k = int(run[_closest(s[run], dist[run])])
         if s[k] < BASE_MARGIN_PX:
             continue  # where the wire enters, at the base
-        wall, normal = _wall_at(boundary, int(nearest[k]), pts[k])
-        offset = float((pts[k] - wall) @ normal)
+        at_tip = bool(run[-1] == tip and s[k] >= s[-1] - TIP_ZONE_PX
+                      and dist[tip] <= dist[run].min() + TIP_END_PX)
+        if at_tip:
+            k = tip  # the end touches: the wire beyond the closest sample is the blur's
+        point = pts[k]
+        wall, normal = _wall_at(boundary, int(nearest[k]), point)
+        offset = float((point - wall) @ normal)
         if offset < 0:
             normal, offset = -normal, -offset
         if offset < 1e-6 and boundary.lumen_side is not None:
             side = boundary.lumen_side[nearest[k]]
             normal = normal if side @ normal >= 0 else -normal
-        contacts.append(ImageContact(index=k, s_px=float(s[k]), point_px=pts[k].copy(),
-                                     wall_px=pts[k] - offset * normal, normal=normal,
-                                     distance_px=offset))
+        if not at_tip:  # the force is normal to the wire where it touches (see above)
+            normal = _wire_normal(pts, s, k, normal)
+            offset = abs(float((point - wall) @ normal))
+        contacts.append(ImageContact(index=k, s_px=float(s[k]), point_px=point.copy(),
+                                     wall_px=point - offset * normal, normal=normal,
+                                     distance_px=offset, at_tip=at_tip))
     return _separated(contacts)
 
 

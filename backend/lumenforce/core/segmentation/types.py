@@ -60,12 +60,14 @@ class Centerline:
     """The wire's centerline from the base to the tip, sub-pixel, resampled uniformly.
 
     points_px: (n, 2) [x, y], base first. s_px: (n,) arc length from the base (px), along the
-    smoothed centerline. found: False when no wire was seen at the base.
+    smoothed centerline. found: False when no wire was seen at the base. proximal_px: (m, 2)
+    the wire behind the base (towards the sheath), nearest first; empty when not seen.
     """
 
     points_px: np.ndarray
     s_px: np.ndarray
     found: bool = True
+    proximal_px: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
 
     @property
     def length_px(self) -> float:
@@ -78,7 +80,8 @@ class ImageContact:
 
     index: centerline sample index; s_px its arc length; point_px the centerline point;
     wall_px the nearest boundary point; normal the unit wall normal pointing into the lumen
-    (towards the wire); distance_px centerline-to-boundary distance there.
+    (towards the wire); distance_px centerline-to-boundary distance there; at_tip: the wire's
+    end is what touches (its closest approach is the end: a tip pressed into the wall).
     """
 
     index: int
@@ -87,6 +90,7 @@ class ImageContact:
     wall_px: np.ndarray
     normal: np.ndarray
     distance_px: float
+    at_tip: bool = False
 
 
 @dataclass(frozen=True)

@@ -27,7 +27,8 @@ def _finite(x: float) -> float | None:
 def frame_metrics(t_s: Sequence[float], max_f_n: Sequence[float | None],
                   length_mm: Sequence[float | None], deflection_mm: Sequence[float | None],
                   shape_rmse_mm: Sequence[float | None],
-                  shape_maxe_mm: Sequence[float | None]) -> dict[str, Any]:
+                  shape_maxe_mm: Sequence[float | None], status: Sequence[str] | None = None
+                  ) -> dict[str, Any]:
     """`summarize` of the frames, with the frame rate estimated from their times.
 
     fps = 1 / median frame interval (None with fewer than two distinct times); duration_s =
@@ -38,7 +39,7 @@ def frame_metrics(t_s: Sequence[float], max_f_n: Sequence[float | None],
     dt = dt[dt > 0]
     fps = 1.0 / float(np.median(dt)) if dt.size else None
     out = summarize(t.tolist(), max_f_n, length_mm, deflection_mm, shape_rmse_mm, shape_maxe_mm,
-                    fps if fps is not None else 1.0)
+                    fps if fps is not None else 1.0, status)
     if fps is None:
         out["fps"], out["duration_s"] = None, 0.0
     return out

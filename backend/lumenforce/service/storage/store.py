@@ -206,18 +206,20 @@ class TrialStore:
             frames = session.execute(
                 select(FrameRecord.t_s, FrameRecord.max_f_N, FrameRecord.length_mm,
                        FrameRecord.deflection_mm, FrameRecord.shape_rmse_mm,
-                       FrameRecord.shape_maxe_mm, FrameRecord.sum_fx_N, FrameRecord.sum_fy_N)
+                       FrameRecord.shape_maxe_mm, FrameRecord.sum_fx_N, FrameRecord.sum_fy_N,
+                       FrameRecord.status)
                 .where(FrameRecord.trial_id == trial_id)
                 .order_by(FrameRecord.frame, FrameRecord.id)).all()
             res = session.execute(
                 select(ResultantRecord.t_s, ResultantRecord.fx_N, ResultantRecord.fy_N,
                        ResultantRecord.fz_N).where(ResultantRecord.trial_id == trial_id)
                 .order_by(ResultantRecord.t_s, ResultantRecord.id)).all()
-        f_cols = list(zip(*frames, strict=True)) if frames else [()] * 8
+        f_cols = list(zip(*frames, strict=True)) if frames else [()] * 9
         r_cols = list(zip(*res, strict=True)) if res else [()] * 4
         out: dict[str, Any] = {"trial_id": trial.id, "target": trial.target,
                                "status": trial.status}
-        out.update(frame_metrics(*f_cols[:6]))
+        t_s, max_f, length, defl, rmse, maxe = f_cols[:6]
+        out.update(frame_metrics(t_s, max_f, length, defl, rmse, maxe, status=f_cols[8]))
         out.update(resultant_metrics(*r_cols))
         out.update(consistency_metrics(f_cols[0], f_cols[6], f_cols[7], r_cols[0], r_cols[1],
                                        r_cols[2]))
