@@ -418,7 +418,9 @@ def test_the_connection_banner_shows_when_the_websocket_is_cut(dashboard, servic
         re.compile(r"/ws/live"), route))
     page = session.page
     banner = by_id(page, "connection-banner")
-    assert banner.count() == 0 or not banner.is_visible()
+    # live first (on a loaded machine the first frames may arrive late: NOT LIVE for a moment)
+    wait_painted(page, 10)
+    banner.wait_for(state="hidden", timeout=20_000)
     state["cut"] = True
     for ws in state["routes"]:
         ws.close(code=1011, reason="cut by the test")

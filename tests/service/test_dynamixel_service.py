@@ -13,7 +13,7 @@ from lumenforce.devices.dxl_emulator import DxlEmulator
 from lumenforce.service.app import create_app
 from lumenforce.service.auth import Role
 
-from .api.conftest import make_runtime
+from .api.conftest import make_runtime, wait_monitoring
 
 
 @pytest.fixture(autouse=True)
@@ -37,6 +37,7 @@ def test_a_rest_jog_reaches_the_servos_and_lapses(tmp_path):
                                                 "wheel_diameter_mm": 12.0})
         with TestClient(create_app(runtime)) as client:
             auth = {"Authorization": f"Bearer {runtime.tokens.token(Role.operator)}"}
+            wait_monitoring(runtime)  # insertion is refused until the forces are watched
             response = client.post("/api/robot/jog", headers=auth,
                                    json={"insertion_mm_s": 6.0, "rotation_deg_s": -30.0})
             assert response.status_code == 200, response.text

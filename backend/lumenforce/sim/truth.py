@@ -13,10 +13,10 @@ from .navigation import GuidewireSimulator, WireState
 
 MIN_CONTACT_FORCE_N = 1e-3  # the smoothed penalty pushes a little from ~0.1 mm off the wall
 GAP_MM = 2.0  # points farther apart along the wire than this are separate contacts
-# where the twin's camera shows a touching wire: its centre 2.5-3.1 px from the drawn wall at
-# 0.2 mm/px (radius 2.2 px; the penalty contact holds it ~0.1 mm off the smoothed wall), so
-# the analysis of twin frames takes contacts out to this distance (the default 3.0 missed
-# half of the RCCA trial's contacts once the drawn wall became the physics' wall)
+# where the twin's camera shows a touching wire: its centre 2.2-3.1 px from the drawn wall at
+# 0.2 mm/px (radius 2.2 px; the penalty contact holds it up to ~0.15 mm off), so the analysis
+# of twin frames takes contacts out to this distance (with 3.0 a drawn zero level set lost
+# half of the RCCA trial's contacts; 3.5 measured: recall 0.92-1.0 on the bench's trials)
 TWIN_CONTACT_DISTANCE_PX = 3.5
 
 
