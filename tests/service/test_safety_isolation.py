@@ -13,14 +13,11 @@ from typing import Any
 
 import httpx
 import pytest
-import uvicorn
 
-from lumenforce.service.app import create_app
-from lumenforce.service.process import free_port
 from lumenforce.service.runtime import Runtime, RuntimeStateError
 from lumenforce.service.storage.store import TrialStore
 
-from .api.conftest import make_runtime, wait_monitoring
+from .api.conftest import make_runtime, served
 
 STUCK_REQUESTS = 60  # more than the 40 worker threads of the server's pool
 
@@ -51,22 +48,11 @@ def stuck_service(tmp_path, monkeypatch) -> Iterator[tuple[Runtime, str, Gate]]:
     for name in ("list_trials", "get_trial", "create_trial", "summary", "csv_lines",
                  "report_by_target", "delete_trial"):
         monkeypatch.setattr(TrialStore, name, gate.wait)
-    port = free_port()
-    server = uvicorn.Server(uvicorn.Config(create_app(runtime, frontend_dir=None),
-                                           host="127.0.0.1", port=port, log_level="error"))
-    thread = threading.Thread(target=server.run, daemon=True)
-    thread.start()
-    deadline = time.monotonic() + 120
-    while not server.started:
-        assert time.monotonic() < deadline and thread.is_alive(), "the server did not start"
-        time.sleep(0.02)  # polling with a deadline
-    wait_monitoring(runtime)
-    try:
-        yield runtime, f"http://127.0.0.1:{port}", gate
-    finally:
-        gate.open.set()
-        server.should_exit = True
-        thread.join(30)
+    with served(runtime) as url:
+        try:
+            yield runtime, url, gate
+        finally:
+            gate.open.set()  # before the server stops: its stuck routes return
 
 
 def _flood(base: str, token: str, gate: Gate) -> list[threading.Thread]:

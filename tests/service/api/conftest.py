@@ -1,5 +1,6 @@
 """A started service on the digital twin (small frames, tmp data_dir) for the API tests."""
 
+import contextlib
 import time
 import warnings
 from collections.abc import Iterator
@@ -64,3 +65,30 @@ def service(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Service]:
     with TestClient(app, raise_server_exceptions=False) as client:
         wait_monitoring(runtime)
         yield Service(client, runtime)
+
+
+@contextlib.contextmanager
+def served(runtime: Runtime) -> Iterator[str]:
+    """The runtime's app on a real uvicorn server on a free port (a thread), monitoring: its
+    base URL; stopped at exit."""
+    import threading
+
+    import uvicorn
+
+    from lumenforce.service.process import free_port
+
+    port = free_port()
+    server = uvicorn.Server(uvicorn.Config(create_app(runtime, frontend_dir=None),
+                                           host="127.0.0.1", port=port, log_level="error"))
+    thread = threading.Thread(target=server.run, daemon=True)
+    thread.start()
+    deadline = time.monotonic() + 120
+    while not server.started:
+        assert time.monotonic() < deadline and thread.is_alive(), "the server did not start"
+        time.sleep(0.02)  # polling with a deadline
+    wait_monitoring(runtime)
+    try:
+        yield f"http://127.0.0.1:{port}"
+    finally:
+        server.should_exit = True
+        thread.join(30)

@@ -7,22 +7,18 @@ from __future__ import annotations
 
 import os
 import tempfile
-import threading
-import time
 from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
 import schemathesis
-import uvicorn
 from hypothesis import HealthCheck, given, settings
 from schemathesis.checks import CHECKS, load_all_checks
 
 from lumenforce.service.app import create_app
 from lumenforce.service.auth import Role
-from lumenforce.service.process import free_port
 
-from .conftest import make_runtime, wait_monitoring
+from .conftest import make_runtime, served
 
 load_all_checks()
 ALL_CHECKS = [CHECKS.get_one(name) for name in CHECKS.get_all_names()]
@@ -37,21 +33,8 @@ EXAMPLES = int(os.environ.get("LUMENFORCE_FUZZ_EXAMPLES", "10"))  # more: a deep
 @pytest.fixture(scope="module")
 def live_service(tmp_path_factory) -> Iterator[tuple[str, dict[Role, str]]]:
     runtime = make_runtime(tmp_path_factory.mktemp("fuzz"))
-    port = free_port()
-    server = uvicorn.Server(uvicorn.Config(create_app(runtime, frontend_dir=None),
-                                           host="127.0.0.1", port=port, log_level="error"))
-    thread = threading.Thread(target=server.run, daemon=True)
-    thread.start()
-    deadline = time.monotonic() + 120
-    while not server.started:
-        assert time.monotonic() < deadline and thread.is_alive(), "the server did not start"
-        time.sleep(0.02)  # polling with a deadline
-    wait_monitoring(runtime)
-    try:
-        yield f"http://127.0.0.1:{port}", {role: runtime.tokens.token(role) for role in Role}
-    finally:
-        server.should_exit = True
-        thread.join(30)
+    with served(runtime) as url:
+        yield url, {role: runtime.tokens.token(role) for role in Role}
 
 
 def test_every_operation_is_fuzzed():
