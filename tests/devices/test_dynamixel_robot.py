@@ -217,3 +217,31 @@ def test_probe(emu: DxlEmulator) -> None:
     assert out["servos"]["rotation"]["hardware_error_status"] == 0x20
     assert not out["ok"] and "overload" in out["problems"][0]
     assert not emu.servo(1).torque_on
+
+
+def test_factory_default_servos_work_with_the_documented_keys_alone() -> None:
+    """A W210 for insertion and a W350 for rotation at their factory Velocity Limits (210 and
+    130 raw): the unset speed limits are lowered to what the servos allow (the default
+    180 deg/s needs 30.0 rpm, the W350 allows 29.8), while a configured value above a limit is
+    still refused before anything moves."""
+    from lumenforce.service.config import RobotSection
+
+    with DxlEmulator(((1, 1010), (2, 1000))) as e:
+        e.servo(2).set_velocity_limit(130)
+        section = RobotSection(driver="dynamixel", port=e.port, insertion_id=1, rotation_id=2,
+                               wheel_diameter_mm=10.0)
+        robot = DynamixelRobot.from_config(section)
+        try:
+            lim = robot.limits
+            assert lim.max_insertion_mm_s == 20.0  # the default is within the W210's 48 rpm
+            assert lim.max_rotation_deg_s == pytest.approx(130 * u.VELOCITY_UNIT_RPM * 6.0,
+                                                           rel=1e-6)
+            assert lim.max_rotation_deg_s < 180.0
+            assert e.servo(2).torque_on
+        finally:
+            robot.close()
+        explicit = section.model_copy(update={"max_rotation_deg_s": 180.0})
+        with pytest.raises(DeviceValueError, match=r"max_rotation_deg_s: 180 needs 30.0 rpm.*"
+                                                   r"Velocity Limit 130"):
+            DynamixelRobot.from_config(explicit)
+        assert not e.servo(2).torque_on

@@ -116,6 +116,11 @@ class Servo:
         self._put(ADDR_VELOCITY_LIMIT, 4, self.velocity_limit)
         self._put(68, 1, 2)
 
+    def set_velocity_limit(self, raw: int) -> None:
+        """Its Velocity Limit (EEPROM, raw units of 0.229 rpm), as a user's setup tool would."""
+        self.velocity_limit = int(raw)
+        self._put(ADDR_VELOCITY_LIMIT, 4, self.velocity_limit)
+
     def _put(self, addr: int, size: int, value: int) -> None:
         self.table[addr:addr + size] = (value & ((1 << (8 * size)) - 1)).to_bytes(size, "little")
 

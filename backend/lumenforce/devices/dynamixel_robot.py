@@ -13,7 +13,7 @@ import math
 import termios
 import threading
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import serial
@@ -71,10 +71,6 @@ class DynamixelSettings:
         return cls(**kwargs)
 
 
-def limits_from_section(section: Any) -> RobotLimits:
-    return RobotLimits(max_insertion_mm_s=section.max_insertion_mm_s,
-                       max_rotation_deg_s=section.max_rotation_deg_s,
-                       insertion_max_mm=section.insertion_max_mm)
 
 
 class _Bus:
@@ -154,13 +150,17 @@ class DynamixelRobot:
     """Implements `Robot` on two XH430 servos; call `connect()` before use, `close()` after.
 
     settings: port, ids, mechanics. limits: speeds and travel (enforced before sending).
-    clock: monotonic seconds for telemetry timestamps.
+    clock: monotonic seconds for telemetry timestamps. derive_speeds: names of the speed
+    limits that were not configured; at connect each is lowered to what its servo's Velocity
+    Limit allows (a configured one above it is refused).
     """
 
     def __init__(self, settings: DynamixelSettings, limits: RobotLimits | None = None, *,
-                 name: str = "robot", clock: Any = time.monotonic) -> None:
+                 name: str = "robot", clock: Any = time.monotonic,
+                 derive_speeds: frozenset[str] = frozenset()) -> None:
         self.settings = settings
         self._limits = limits if limits is not None else RobotLimits()
+        self._derive_speeds = frozenset(derive_speeds)
         self.name = name
         self._clock = clock
         self._bus = _Bus(settings)
@@ -187,8 +187,8 @@ class DynamixelRobot:
     @classmethod
     def from_config(cls, section: Any, **overrides: Any) -> DynamixelRobot:
         """A connected robot from a [robot] section (RobotSection); raises DeviceError."""
-        robot = cls(DynamixelSettings.from_section(section, **overrides),
-                    limits_from_section(section))
+        robot = cls(DynamixelSettings.from_section(section, **overrides), section.robot_limits(),
+                    derive_speeds=section.unset_speeds())
         robot.connect()
         return robot
 
@@ -207,14 +207,30 @@ class DynamixelRobot:
         return (u.insertion_mm_s_to_raw(lim.max_insertion_mm_s, s.wheel_diameter_mm),
                 u.rotation_deg_s_to_raw(lim.max_rotation_deg_s, s.gantry_ratio))
 
+    def _derive_speeds_from(self, infos: list[dict[str, Any]]) -> None:
+        """Lower each speed limit left unset (derive_speeds) to what its servo's Velocity
+        Limit allows: factory-default servos then work with the documented keys alone."""
+        s, lim = self.settings, self._limits
+        allowed = {"max_insertion_mm_s": u.raw_to_insertion_mm_s(infos[0]["velocity_limit_raw"],
+                                                                 s.wheel_diameter_mm),
+                   "max_rotation_deg_s": u.raw_to_rotation_deg_s(infos[1]["velocity_limit_raw"],
+                                                                 s.gantry_ratio)}
+        # a hair below the limit: converted back to raw units it must not exceed it
+        allowed = {key: value * (1.0 - 1e-9) for key, value in allowed.items()}
+        lowered = {key: allowed[key] for key in self._derive_speeds
+                   if 0.0 < allowed[key] < getattr(lim, key)}
+        if lowered:
+            self._limits = replace(lim, **lowered)
+
     def _setup(self) -> None:
         """Identify both servos, check limits, then velocity mode, watchdog, torque on."""
         bus, s = self._bus, self.settings
-        need = self._raw_limits()
         roles = (("insertion", s.insertion_id, "max_insertion_mm_s"),
                  ("rotation", s.rotation_id, "max_rotation_deg_s"))
-        for (role, dxl_id, key), raw_needed in zip(roles, need, strict=True):
+        infos = []
+        for role, dxl_id, _ in roles:
             info = bus.identify(dxl_id, role)
+            infos.append(info)
             if info["model"] not in MODELS:
                 raise DeviceError(f"{role} servo id {dxl_id} on {s.port} has model number "
                                   f"{info['model']}, expected 1010 (XH430-W210) or 1000 "
@@ -223,6 +239,9 @@ class DynamixelRobot:
                 raise DeviceError(f"{role} servo id {dxl_id} on {s.port} reports a hardware "
                                   f"error ({describe_hw_error(info['hardware_error_status'])})"
                                   "; fix the cause and reboot it")
+        self._derive_speeds_from(infos)
+        need = self._raw_limits()
+        for (role, dxl_id, key), raw_needed, info in zip(roles, need, infos, strict=True):
             if raw_needed > info["velocity_limit_raw"]:
                 raise DeviceValueError(key, f"{getattr(self._limits, key):g} needs "
                                        f"{u.raw_to_rpm(raw_needed):.1f} rpm but {role} servo id "

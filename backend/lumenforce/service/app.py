@@ -169,10 +169,10 @@ def create_app(runtime: Runtime, frontend_dir: Path | None = FRONTEND_DIR) -> Fa
     _install_error_handlers(app)
     for module in (health, trials, robot, configuration, live, docs):
         app.include_router(module.router)
-    rig_robot = runtime.config.robot
+    rig_limits = runtime.config.robot.robot_limits()
     app.openapi = documented_openapi(app, {  # type: ignore[method-assign]
-        "insertion_mm_s": rig_robot.max_insertion_mm_s,
-        "rotation_deg_s": rig_robot.max_rotation_deg_s})
+        "insertion_mm_s": rig_limits.max_insertion_mm_s,
+        "rotation_deg_s": rig_limits.max_rotation_deg_s})
     app.add_middleware(BodySizeLimit, max_bytes=runtime.max_upload_bytes)
     app.add_middleware(TokenGate, tokens=lambda: runtime.tokens)
     if frontend_dir is not None and (frontend_dir / "index.html").is_file():

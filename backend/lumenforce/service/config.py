@@ -29,6 +29,7 @@ from lumenforce.analysis.config import (
 )
 from lumenforce.bounds import Within
 from lumenforce.core import limits
+from lumenforce.devices.protocols import RobotLimits
 
 ENV_PREFIX = "LUMENFORCE_"
 TARGETS = ("RCCA", "RSA", "LCCA", "LSA", "other")
@@ -76,9 +77,25 @@ class RobotSection(_Section):
     rotation_id: int = Field(default=2, ge=0, le=252)
     wheel_diameter_mm: float = Field(default=10.0, ge=1, le=200)
     gantry_ratio: float = Field(default=1.0, ge=0.01, le=100)
-    max_insertion_mm_s: Annotated[float, Within(limits.SPEED_MM_S), Field(gt=0)] = 20.0
-    max_rotation_deg_s: Annotated[float, Within(limits.ROTATION_DEG_S), Field(gt=0)] = 180.0
+    # unset: the product's default (RobotLimits), lowered on real servos to what their
+    # Velocity Limit allows; a value set here above that limit is refused before anything moves
+    max_insertion_mm_s: Annotated[float | None, Within(limits.SPEED_MM_S),
+                                  Field(gt=0)] = None
+    max_rotation_deg_s: Annotated[float | None, Within(limits.ROTATION_DEG_S),
+                                  Field(gt=0)] = None
     insertion_max_mm: Annotated[float, Within(limits.INSERTION_TRAVEL_MM)] = 400.0
+
+    def unset_speeds(self) -> frozenset[str]:
+        """The speed limits left to their defaults (derived from the servos on a real rig)."""
+        return frozenset(name for name in ("max_insertion_mm_s", "max_rotation_deg_s")
+                         if getattr(self, name) is None)
+
+    def robot_limits(self) -> RobotLimits:
+        """The configured limits, defaults where unset."""
+        given = {name: getattr(self, name) for name in ("max_insertion_mm_s",
+                                                        "max_rotation_deg_s")
+                 if getattr(self, name) is not None}
+        return RobotLimits(insertion_max_mm=self.insertion_max_mm, **given)
 
 
 class FTSensorSection(_Section):

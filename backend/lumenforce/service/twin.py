@@ -414,9 +414,7 @@ class DigitalTwin:
         self.mm_per_px = float(sim_cfg.mm_per_px)
         size = frame_size_px(config)
         rob = config.robot
-        limits = RobotLimits(max_insertion_mm_s=rob.max_insertion_mm_s,
-                             max_rotation_deg_s=rob.max_rotation_deg_s,
-                             insertion_max_mm=rob.insertion_max_mm)
+        limits = rob.robot_limits()
         self._lock = threading.RLock()  # robot + block
         self._ft_lock = threading.Lock()
         self._frame_ready = threading.Condition(threading.Lock())  # camera bookkeeping + link

@@ -73,7 +73,7 @@ def test_bad_jog_is_refused(service, content, field, code):
 def test_out_of_range_jog_names_the_limit(service):
     response = service.client.post("/api/robot/jog", json={"insertion_mm_s": 25.0},
                                    headers=service.auth(OP))
-    limit = service.runtime.config.robot.max_insertion_mm_s
+    limit = service.runtime.robot.limits.max_insertion_mm_s
     assert response.status_code == 422
     assert f"{limit:g} mm/s" in response.json()["detail"]
 
