@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from lumenforce.errors import LumenForceError
+from lumenforce.values import finite_or_none
 
 CONTACT_COLUMNS = ("frame", "t_s", "contact_id", "s_mm", "x_mm", "y_mm", "fx_N", "fy_N", "f_N",
                    "fn_N", "ft_N")
@@ -106,10 +107,6 @@ class CsvLog:
         self.close()
 
 
-def _clean(x: float | None) -> float | None:
-    return None if x is None or not math.isfinite(x) else float(x)
-
-
 def _values(a: Sequence[float | None] | np.ndarray, n: int, name: str) -> np.ndarray:
     arr = np.array([np.nan if v is None else v for v in a], dtype=float)
     if arr.shape != (n,):
@@ -148,7 +145,7 @@ def summarize(t_s: Sequence[float], max_f_n: Sequence[float | None], length_mm: 
 
     def pick(a: np.ndarray, fn: Any) -> float | None:
         a = a[np.isfinite(a)]
-        return _clean(float(fn(a))) if a.size else None
+        return finite_or_none(float(fn(a))) if a.size else None
 
     ok = np.isfinite(cf)
     t_ok, cf_ok = t[ok], cf[ok]
@@ -163,8 +160,8 @@ def summarize(t_s: Sequence[float], max_f_n: Sequence[float | None], length_mm: 
         "fps": float(fps),
         "duration_s": n / float(fps),
         "max_cf_N": pick(cf, np.max),
-        "mean_cf_N": _clean(mean_cf),
-        "cf_time_integral_Ns": _clean(integral),
+        "mean_cf_N": finite_or_none(mean_cf),
+        "cf_time_integral_Ns": finite_or_none(integral),
         "max_length_mm": pick(length, np.max),
         "mean_length_mm": pick(length, np.mean),
         "mean_deflection_mm": pick(defl, np.mean),

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -22,7 +23,8 @@ from ..core.segmentation.roadmap import clean_roadmap
 from ..core.segmentation.types import FrameSegmentation, SegmentationParams
 from ..core.tracking import ContactTracker
 from ..errors import ConvergenceError
-from .outputs import SUSPECT
+from .config import CalibrationConfig, GuidewireConfig, ModelConfig, SegmentationConfig
+from .outputs import CONTACT_COLUMNS, SUSPECT, WITH_FORCES
 
 
 @dataclass
@@ -47,6 +49,22 @@ class FrameResult:
     segmentation: FrameSegmentation | None = None
     shape_mm: np.ndarray | None = None
     message: str = ""
+
+
+    def frame_row(self) -> dict[str, Any]:
+        """Its frames.csv row (FRAME_COLUMNS; NaN where a figure is unknown)."""
+        return {"frame": self.index, "t_s": self.t_s, "status": self.status,
+                "length_mm": self.length_mm, "tip_x_mm": self.tip_mm[0],
+                "tip_y_mm": self.tip_mm[1],
+                "n_contacts": len(self.contacts) if self.status in WITH_FORCES else None,
+                "max_f_N": self.max_f_N, "max_stress_MPa": self.max_stress_MPa,
+                "shape_rmse_mm": self.shape_rmse_mm, "shape_maxe_mm": self.shape_maxe_mm,
+                "seconds": self.seconds}
+
+    def contact_rows(self) -> list[dict[str, Any]]:
+        """Its contacts.csv rows (CONTACT_COLUMNS)."""
+        return [{"frame": self.index, "t_s": self.t_s,
+                 **{k: c[k] for k in CONTACT_COLUMNS[2:]}} for c in self.contacts]
 
 
 SHAPE_TOLERANCE_MM = 2.0  # a model farther than this anywhere from the measured wire is suspect
@@ -160,3 +178,16 @@ class FrameAnalyzer:
         result.deflection_mm = float(deflections.mean()) if len(deflections) else math.nan
         result.seconds = time.perf_counter() - t0
         return result
+
+
+def build_analyzer(roadmap_gray: np.ndarray, calibration: CalibrationConfig,
+                   base_px: Sequence[float] | np.ndarray, guidewire: GuidewireConfig,
+                   segmentation: SegmentationConfig, model: ModelConfig) -> FrameAnalyzer:
+    """The FrameAnalyzer of a trial's settings (the one place `analyze`, the live loop and a
+    settings change build it); raises for unusable settings."""
+    material = guidewire.case_fields()
+    if model.elements is not None:
+        material["elements"] = model.elements
+    return FrameAnalyzer(roadmap_gray, calibration.to_calibration(),
+                         np.asarray(base_px, dtype=float), material, segmentation.params(),
+                         model.contact)

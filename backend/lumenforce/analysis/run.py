@@ -12,10 +12,10 @@ import numpy as np
 
 from ..core.calibration import Calibration
 from ..errors import LumenForceError
-from .config import TrialConfig, load_trial_config
+from .config import load_trial_config
 from .outputs import CONTACT_COLUMNS, FRAME_COLUMNS, WITH_FORCES, CsvLog, write_summary
 from .overlay import OverlayWriter
-from .pipeline import FrameAnalyzer, FrameResult
+from .pipeline import FrameAnalyzer, FrameResult, build_analyzer
 from .telemetry import load_robot_track
 from .video import FrameSizeError, VideoError, open_frames, read_image_gray
 
@@ -24,30 +24,11 @@ class AnalysisError(LumenForceError):
     """The trial cannot be analysed (bad input); rows already written stay on disk."""
 
 
-def calibration_of(config: TrialConfig) -> Calibration:
-    return config.calibration.to_calibration()
-
-
-def _frame_row(r: FrameResult) -> dict[str, Any]:
-    return {"frame": r.index, "t_s": r.t_s, "status": r.status, "length_mm": r.length_mm,
-            "tip_x_mm": r.tip_mm[0], "tip_y_mm": r.tip_mm[1],
-            "n_contacts": len(r.contacts) if r.status in WITH_FORCES else None,
-            "max_f_N": r.max_f_N, "max_stress_MPa": r.max_stress_MPa,
-            "shape_rmse_mm": r.shape_rmse_mm, "shape_maxe_mm": r.shape_maxe_mm,
-            "seconds": r.seconds}
-
-
-def _contact_rows(r: FrameResult) -> list[dict[str, Any]]:
-    return [{"frame": r.index, "t_s": r.t_s, **{k: c[k] for k in CONTACT_COLUMNS[2:]}}
-            for c in r.contacts]
-
-
 def analyze_video(video: Path, config_path: Path, out_dir: Path, overlay: Path | None = None,
                   fps: float | None = None, progress: Callable[[int, int | None], None] | None
                   = None, warn: Callable[[str], None] = print) -> dict[str, Any]:
     """Analyse every frame; returns the summary. Raises LumenForceError for bad input."""
     config = load_trial_config(config_path)
-    calibration = calibration_of(config)
     frames = open_frames(video, fps)
     if frames.fps_assumed:
         warn(f"{video}: no frame rate known, assuming {frames.fps:g} fps (use --fps)")
@@ -60,13 +41,10 @@ def analyze_video(video: Path, config_path: Path, out_dir: Path, overlay: Path |
     if roadmap.shape != frames.size:
         raise AnalysisError(f"roadmap {roadmap_source} is {roadmap.shape[1]}x{roadmap.shape[0]} "
                             f"px but the frames are {frames.size[1]}x{frames.size[0]} px")
-    material = config.guidewire_case_fields()
-    if config.model.elements is not None:
-        material["elements"] = config.model.elements
     track = (load_robot_track(config.robot.telemetry) if config.robot.telemetry is not None
              else None)
-    analyzer = FrameAnalyzer(roadmap, calibration, np.asarray(config.base.point_px, float),
-                             material, seg.params(), config.model.contact)
+    analyzer = build_analyzer(roadmap, config.calibration, config.base.point_px,
+                              config.guidewire, seg, config.model)
     if analyzer.roadmap_has_wire:
         warn(f"roadmap {roadmap_source} shows a wire ({int((analyzer.roadmap_wire > 0).sum())}"
              " px): its outline is left out of the vessel boundary, and walls it touches there "
@@ -102,8 +80,8 @@ def analyze_video(video: Path, config_path: Path, out_dir: Path, overlay: Path |
                 break
             result = analyzer.analyze(gray, index, t_s, None if track is None
                                       else track.rotation_at(t_s))
-            frames_log.write(_frame_row(result))
-            for row in _contact_rows(result):
+            frames_log.write(result.frame_row())
+            for row in result.contact_rows():
                 contacts_log.write(row)
                 contact_rows.append(row)
             for key, value in (("t_s", t_s), ("max_f_N", result.max_f_N),

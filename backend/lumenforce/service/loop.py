@@ -23,10 +23,10 @@ import numpy as np
 
 from ..analysis.config import TrialConfig
 from ..analysis.outputs import WITH_FORCES
-from ..analysis.pipeline import FrameAnalyzer, FrameResult
-from ..analysis.run import calibration_of
+from ..analysis.pipeline import FrameAnalyzer, FrameResult, build_analyzer
 from ..core.cf_map import WallForceMap
 from ..devices.protocols import Camera, ForceSensor, Frame, RobotTelemetry
+from ..values import plain
 from . import messages as msg
 from .config import LiveConfig, RigConfig
 from .hub import Hub
@@ -48,12 +48,8 @@ def analyzer_factory(config: TrialConfig, roadmap_gray: Callable[[], np.ndarray]
     """A factory of FrameAnalyzers for a trial config and a roadmap source (called again when
     the analysis must restart, e.g. after a roadmap recapture)."""
     def make() -> FrameAnalyzer:
-        material = config.guidewire_case_fields()
-        if config.model.elements is not None:
-            material["elements"] = config.model.elements
-        return FrameAnalyzer(roadmap_gray(), calibration_of(config),
-                             np.asarray(config.base.point_px, float), material,
-                             config.segmentation.params(), config.model.contact)
+        return build_analyzer(roadmap_gray(), config.calibration, config.base.point_px,
+                              config.guidewire, config.segmentation, config.model)
     return make
 
 
@@ -526,8 +522,4 @@ def _json_safe(value: Any) -> Any:
         return {str(k): _json_safe(v) for k, v in value.items()}
     if isinstance(value, list | tuple):
         return [_json_safe(v) for v in value]
-    if isinstance(value, np.generic):
-        value = value.item()
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return value
+    return plain(value)

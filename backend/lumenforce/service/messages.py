@@ -16,30 +16,23 @@ from typing import Any
 import cv2
 import numpy as np
 
-from ..analysis.outputs import CONTACT_COLUMNS, WITH_FORCES
+from ..analysis.outputs import WITH_FORCES
 from ..analysis.telemetry import ROBOT_COLUMNS
 from ..core.fem.profile import ArcProfile
 from ..devices.protocols import FTSample, RobotTelemetry
 from ..sim.trial import RESULTANT_COLUMNS
+from ..values import finite_or_none, plain
 
 ALARM_KINDS = ("cf_limit", "device", "connection", "monitor", "storage")
 
 
 def num(value: Any, digits: int = 6) -> float | None:
     """A JSON-safe number: None for None/NaN/inf, else a float rounded to `digits` decimals."""
-    if value is None:
-        return None
-    x = float(value)
-    return round(x, digits) if math.isfinite(x) else None
+    x = finite_or_none(value)
+    return None if x is None else round(x, digits)
 
 
-def cell(value: Any) -> Any:
-    """A recorder cell: NaN/inf floats become None, numpy scalars plain Python."""
-    if isinstance(value, np.generic):
-        value = value.item()
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return value
+cell = plain  # a recorder cell: NaN/inf floats become None, numpy scalars plain Python
 
 
 def decimate_polyline(points: np.ndarray, step_mm: float) -> np.ndarray:
@@ -130,20 +123,14 @@ def frame_row(result: Any, latency_ms: float) -> dict[str, Any]:
     latency_ms (NaN -> None)."""
     ok = result.status in WITH_FORCES
     sum_fx, sum_fy = contact_sum(result.contacts) if ok else (None, None)
-    row = {"frame": int(result.index), "t_s": result.t_s, "status": result.status,
-           "length_mm": result.length_mm, "tip_x_mm": result.tip_mm[0],
-           "tip_y_mm": result.tip_mm[1], "n_contacts": len(result.contacts) if ok else None,
-           "max_f_N": result.max_f_N, "max_stress_MPa": result.max_stress_MPa,
-           "shape_rmse_mm": result.shape_rmse_mm, "shape_maxe_mm": result.shape_maxe_mm,
-           "seconds": result.seconds, "deflection_mm": result.deflection_mm,
+    row = {**result.frame_row(), "deflection_mm": result.deflection_mm,
            "sum_fx_N": sum_fx, "sum_fy_N": sum_fy, "latency_ms": latency_ms}
     return {k: cell(v) for k, v in row.items()}
 
 
 def contact_rows(result: Any) -> list[dict[str, Any]]:
     """The recorder's contact rows (CONTACT_COLUMNS) of one FrameResult."""
-    return [{"frame": int(result.index), "t_s": cell(result.t_s),
-             **{k: cell(c[k]) for k in CONTACT_COLUMNS[2:]}} for c in result.contacts]
+    return [{k: cell(v) for k, v in row.items()} for row in result.contact_rows()]
 
 
 def ft_message(sample: FTSample) -> dict[str, Any]:

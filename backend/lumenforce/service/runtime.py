@@ -32,7 +32,7 @@ from lumenforce.analysis.config import (
     TrialConfigError,
     describe_validation_error,
 )
-from lumenforce.analysis.pipeline import FrameAnalyzer
+from lumenforce.analysis.pipeline import FrameAnalyzer, build_analyzer
 from lumenforce.analysis.video import read_image_gray
 from lumenforce.devices.factory import RigDevices, build_devices
 from lumenforce.devices.protocols import Camera, DeviceError, DeviceStatus, ForceSensor, Robot
@@ -79,15 +79,10 @@ class AnalysisSettings:
     roadmap_source: str
     roadmap_unix_s: float
 
-
-def build_analyzer(settings: AnalysisSettings) -> FrameAnalyzer:
-    """A fresh FrameAnalyzer of these settings (raises for unusable ones)."""
-    material = settings.guidewire.case_fields()
-    if settings.model.elements is not None:
-        material["elements"] = settings.model.elements
-    return FrameAnalyzer(settings.roadmap, settings.calibration.to_calibration(),
-                         np.asarray(settings.base_px, dtype=float), material,
-                         settings.segmentation.params(), settings.model.contact)
+    def analyzer(self) -> FrameAnalyzer:
+        """A fresh FrameAnalyzer of these settings (raises for unusable ones)."""
+        return build_analyzer(self.roadmap, self.calibration, self.base_px, self.guidewire,
+                              self.segmentation, self.model)
 
 
 def _factory(settings: AnalysisSettings, built: FrameAnalyzer) -> Callable[[], FrameAnalyzer]:
@@ -96,7 +91,7 @@ def _factory(settings: AnalysisSettings, built: FrameAnalyzer) -> Callable[[], F
     pending = [built]
 
     def make() -> FrameAnalyzer:
-        return pending.pop() if pending else build_analyzer(settings)
+        return pending.pop() if pending else settings.analyzer()
     return make
 
 
@@ -154,7 +149,7 @@ class Runtime:
             self._jog = JogController(robot, robot.limits, self._safety.cf_limit_N,
                                       self._safety.stop_on_limit)
             self._settings = self._initial_settings()
-            analyzer = build_analyzer(self._settings)
+            analyzer = self._settings.analyzer()
             self._loop = self._make_loop(analyzer)
             loop = self._loop
             self._monitor = MonitorWatchdog(lambda: loop.last_published_s, loop.stage,
@@ -378,7 +373,7 @@ class Runtime:
     def _apply(self, settings: AnalysisSettings) -> None:
         """Build the analyzer of `settings` (raising for unusable ones) and hand it over;
         callers hold _config_lock from reading the present settings to here."""
-        analyzer = build_analyzer(settings)
+        analyzer = settings.analyzer()
         self.loop.set_analyzer_factory(_factory(settings, analyzer))
         self._settings = settings
 
@@ -484,7 +479,7 @@ class Runtime:
         with self._config_lock:
             settings = replace(self.settings, roadmap=roadmap, roadmap_source="twin",
                                roadmap_unix_s=time.time())
-            analyzer = build_analyzer(settings)
+            analyzer = settings.analyzer()
             self.loop.set_analyzer_factory(_factory(settings, analyzer))
             self._settings = settings
         return {"width_px": int(roadmap.shape[1]), "height_px": int(roadmap.shape[0]),

@@ -14,14 +14,11 @@ from typing import Any
 import numpy as np
 
 from lumenforce.analysis.outputs import summarize
+from lumenforce.values import finite_or_none
 
 
 def _floats(values: Sequence[float | None] | np.ndarray) -> np.ndarray:
     return np.array([np.nan if v is None else v for v in values], dtype=float).reshape(-1)
-
-
-def _finite(x: float) -> float | None:
-    return float(x) if math.isfinite(x) else None
 
 
 def frame_metrics(t_s: Sequence[float], max_f_n: Sequence[float | None],
@@ -66,9 +63,9 @@ def resultant_metrics(t_s: Sequence[float], fx_n: Sequence[float | None],
     if f.size:
         integral = float(np.sum(0.5 * (f[1:] + f[:-1]) * np.diff(t)))
         span = float(t[-1] - t[0])
-        out["resultant_max_N"] = _finite(float(np.max(f)))
-        out["resultant_integral_Ns"] = _finite(integral)
-        out["resultant_mean_N"] = _finite(integral / span if span > 0 else float(f[0]))
+        out["resultant_max_N"] = finite_or_none(float(np.max(f)))
+        out["resultant_integral_Ns"] = finite_or_none(integral)
+        out["resultant_mean_N"] = finite_or_none(integral / span if span > 0 else float(f[0]))
     return out
 
 
@@ -99,8 +96,8 @@ def consistency_metrics(frame_t_s: Sequence[float], sum_fx_n: Sequence[float | N
     t = tf[use]
     diff = np.hypot(sx[use] - np.interp(t, tr, rx), sy[use] - np.interp(t, tr, ry))
     out["consistency_frames"] = int(diff.size)
-    out["consistency_mean_N"] = _finite(float(np.mean(diff)))
-    out["consistency_max_N"] = _finite(float(np.max(diff)))
+    out["consistency_mean_N"] = finite_or_none(float(np.mean(diff)))
+    out["consistency_max_N"] = finite_or_none(float(np.max(diff)))
     return out
 
 
@@ -115,6 +112,6 @@ def target_report(summaries: Sequence[Mapping[str, Any]], keys: Sequence[str]
                                                                                   bool)
                          and math.isfinite(float(s[key]))])
         out[key] = {"n": int(vals.size),
-                    "mean": _finite(float(np.mean(vals))) if vals.size else None,
-                    "std": _finite(float(np.std(vals, ddof=1))) if vals.size > 1 else None}
+                    "mean": finite_or_none(float(np.mean(vals))) if vals.size else None,
+                    "std": finite_or_none(float(np.std(vals, ddof=1))) if vals.size > 1 else None}
     return out

@@ -17,7 +17,6 @@ is stopped by the same commit as its last rows (`stop_trial_when_committed`).
 
 from __future__ import annotations
 
-import math
 import numbers
 import threading
 import time
@@ -27,6 +26,8 @@ from typing import Any
 
 from sqlalchemy import Engine, Table, insert, select, update
 from sqlalchemy.exc import IntegrityError
+
+from lumenforce.values import finite_or_none
 
 from .errors import StorageError
 from .models import Base, ContactRecord, FrameRecord, ResultantRecord, RobotRecord, Trial
@@ -49,7 +50,7 @@ _DROP_ORDER = ("resultants", "robot", "frames")  # the least important first (fr
 
 
 def _cell(value: Any) -> Any:
-    """Plain Python values for the driver: numpy scalars unwrapped, NaN -> NULL."""
+    """Plain Python values for the driver: numpy scalars unwrapped, NaN and inf -> NULL."""
     if value is None or isinstance(value, str):
         return value
     if isinstance(value, bool):
@@ -57,8 +58,7 @@ def _cell(value: Any) -> Any:
     if isinstance(value, numbers.Integral):
         return int(value)
     if isinstance(value, numbers.Real):
-        x = float(value)
-        return None if math.isnan(x) else x
+        return finite_or_none(float(value))
     return str(value)
 
 
