@@ -17,9 +17,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .mesh import BeamModel
+from .mesh import BeamModel, bowing
 
-# d q / d theta and its Hessian, q = (2 t1^2 - t1 t2 + 2 t2^2) / 30 (arc added by a cubic's bowing)
+# the Hessian of q = bowing(t1, t2) (arc added by a cubic's bowing)
 _Q_HESS = np.array([[4.0, -1.0], [-1.0, 4.0]]) / 30.0
 
 
@@ -50,7 +50,7 @@ def element_state(model: BeamModel, xy: np.ndarray, psi: np.ndarray) -> ElementS
     beta = predicted + np.arctan2(ca * s - sa * c, ca * c + sa * s)
     t1, t2 = psi1 - beta, psi2 - beta
 
-    q = (2 * t1 * t1 - t1 * t2 + 2 * t2 * t2) / 30.0
+    q = bowing(t1, t2)
     arc_rest = model.arc_rest_mm
     strain = chord * (1.0 + q) / arc_rest - 1.0
     axial = model.ea_n * strain

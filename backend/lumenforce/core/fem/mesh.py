@@ -9,6 +9,12 @@ import numpy as np
 from .profile import ArcProfile, bending_flexibility, split_at
 
 
+def bowing(t1: np.ndarray, t2: np.ndarray) -> np.ndarray:
+    """Relative arc length a cubic element adds over its chord when its end tangents are
+    t1, t2 (rad) off the chord: (2 t1^2 - t1 t2 + 2 t2^2) / 30 (the shallow-arch term)."""
+    return (2 * t1 * t1 - t1 * t2 + 2 * t2 * t2) / 30.0
+
+
 @dataclass(frozen=True)
 class BeamModel:
     """A planar beam mesh, base node 0 clamped at the origin with its tangent along +x.
@@ -124,8 +130,7 @@ def build_model(
         chord0_mm=chord0,
         beta0_rad=beta0,
         theta0_rad=theta0,
-        arc_rest_mm=chord0 * (1.0 + (2 * theta0[:, 0] ** 2 - theta0[:, 0] * theta0[:, 1]
-                                      + 2 * theta0[:, 1] ** 2) / 30.0),
+        arc_rest_mm=chord0 * (1.0 + bowing(theta0[:, 0], theta0[:, 1])),
         ea_n=np.full_like(arc0, ea_n),
         ei_nmm2=ei_e,
         bending_stiffness=stiffness,

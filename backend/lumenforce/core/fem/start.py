@@ -15,7 +15,7 @@ import numpy as np
 from scipy.interpolate import CubicSpline
 
 from ...errors import CaseError
-from .mesh import BeamModel
+from .mesh import BeamModel, bowing
 from .profile import integrate_tangent
 
 
@@ -63,10 +63,8 @@ def _chord_lengths(model: BeamModel, xy: np.ndarray, psi: np.ndarray) -> np.ndar
     d = xy[1:] - xy[:-1]
     beta = np.arctan2(d[:, 1], d[:, 0])
     t1, t2 = psi[:-1] - beta, psi[1:] - beta
-    q = (2 * t1 * t1 - t1 * t2 + 2 * t2 * t2) / 30.0
     th = model.theta0_rad
-    q0 = (2 * th[:, 0] ** 2 - th[:, 0] * th[:, 1] + 2 * th[:, 1] ** 2) / 30.0
-    return model.chord0_mm * (1.0 + q0) / (1.0 + q)
+    return model.chord0_mm * (1.0 + bowing(th[:, 0], th[:, 1])) / (1.0 + bowing(t1, t2))
 
 
 def _inextensible_fit(model: BeamModel, xy: np.ndarray, psi: np.ndarray, points: np.ndarray,
