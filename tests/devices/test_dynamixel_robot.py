@@ -245,3 +245,17 @@ def test_factory_default_servos_work_with_the_documented_keys_alone() -> None:
                                                    r"Velocity Limit 130"):
             DynamixelRobot.from_config(explicit)
         assert not e.servo(2).torque_on
+
+
+def test_one_limit_policy_for_the_real_and_the_simulated_robot(robot: DynamixelRobot) -> None:
+    """The same request at the same place gets the same answer from both robots: a speed
+    beyond the limit clamped, motion further into a travel bound refused, the same words."""
+    from lumenforce.devices.sim_robot import SimulatedRobot
+
+    twin = SimulatedRobot(robot.limits)  # both at insertion 0 mm, the travel minimum
+    for request in ((-5.0, 0.0), (1e3, -1e4), (3.0, 90.0)):
+        real, simulated = robot.command_velocity(*request), twin.command_velocity(*request)
+        assert real.reason == simulated.reason
+        assert real.insertion_mm_s == simulated.insertion_mm_s
+        assert real.rotation_deg_s == simulated.rotation_deg_s
+    robot.stop()

@@ -29,6 +29,7 @@ from lumenforce.devices.protocols import (
     RobotState,
     RobotTelemetry,
     VelocityCommand,
+    clamp_axis,
     require_finite,
 )
 
@@ -402,20 +403,13 @@ class DynamixelRobot:
         if fault is not None:
             raise DeviceStateError(f"{self.name} is in fault: {fault}")
         lim, s = self._limits, self.settings
-        reasons = []
-        if abs(ins) > lim.max_insertion_mm_s:
-            ins = math.copysign(lim.max_insertion_mm_s, ins)
-            reasons.append(f"insertion speed limited to {lim.max_insertion_mm_s:g} mm/s")
-        if abs(rot) > lim.max_rotation_deg_s:
-            rot = math.copysign(lim.max_rotation_deg_s, rot)
-            reasons.append(f"rotation speed limited to {lim.max_rotation_deg_s:g} deg/s")
-        x = self._insertion_mm()
-        if ins > 0 and x >= lim.insertion_max_mm:
-            ins = 0.0
-            reasons.append(f"insertion at travel max {lim.insertion_max_mm:g} mm")
-        elif ins < 0 and x <= lim.insertion_min_mm:
-            ins = 0.0
-            reasons.append(f"insertion at travel min {lim.insertion_min_mm:g} mm")
+        ins, reasons = clamp_axis("insertion", "mm", ins, lim.max_insertion_mm_s,
+                                  self._insertion_mm(), lim.insertion_min_mm,
+                                  lim.insertion_max_mm)
+        rotation_deg = u.ticks_to_rotation_deg(self._odo[1].ticks, s.gantry_ratio)
+        rot, rot_reasons = clamp_axis("rotation", "deg", rot, lim.max_rotation_deg_s,
+                                      rotation_deg, lim.rotation_min_deg, lim.rotation_max_deg)
+        reasons += rot_reasons
         raw_lim = self._raw_limits()
         raw = [u.round_raw(u.insertion_mm_s_to_raw(ins, s.wheel_diameter_mm)),
                u.round_raw(u.rotation_deg_s_to_raw(rot, s.gantry_ratio))]

@@ -88,6 +88,24 @@ class RobotLimits:
                 "rotation_max_deg", f"must exceed rotation_min_deg={self.rotation_min_deg}")
 
 
+def clamp_axis(name: str, unit: str, value: float, max_speed: float, position: float,
+               lo: float | None, hi: float | None) -> tuple[float, list[str]]:
+    """The one limit policy of an axis, for the simulated and the real robot alike: a speed
+    beyond max_speed is clamped to it, and motion further into a travel bound (lo, hi; None:
+    unbounded) the axis stands at is refused. Returns the accepted velocity and the reasons."""
+    reasons: list[str] = []
+    if abs(value) > max_speed:
+        value = math.copysign(max_speed, value)
+        reasons.append(f"{name} speed limited to {max_speed:g} {unit}/s")
+    if value > 0.0 and hi is not None and position >= hi:
+        reasons.append(f"{name} at travel max {hi:g} {unit}: only motion towards min allowed")
+        value = 0.0
+    elif value < 0.0 and lo is not None and position <= lo:
+        reasons.append(f"{name} at travel min {lo:g} {unit}: only motion towards max allowed")
+        value = 0.0
+    return value, reasons
+
+
 @dataclass(frozen=True)
 class VelocityCommand:
     """The velocity the robot accepted (mm/s, deg/s); `reason` says why it differs from the

@@ -19,6 +19,7 @@ from lumenforce.devices.protocols import (
     RobotState,
     RobotTelemetry,
     VelocityCommand,
+    clamp_axis,
     require_finite,
 )
 
@@ -71,20 +72,8 @@ class _Axis:
     pinned: str | None = None  # "min" or "max" after the axis stopped on a travel limit
 
     def request(self, value: float) -> tuple[float, list[str]]:
-        """Clamp a requested velocity; returns the accepted value and the reasons."""
-        reasons: list[str] = []
-        if abs(value) > self.max_speed:
-            value = math.copysign(self.max_speed, value)
-            reasons.append(f"{self.name} speed limited to {self.max_speed:g} {self.unit}/s")
-        if value > 0.0 and self.hi is not None and self.x >= self.hi:
-            reasons.append(f"{self.name} at travel max {self.hi:g} {self.unit}: "
-                           "only motion towards min allowed")
-            value = 0.0
-        elif value < 0.0 and self.lo is not None and self.x <= self.lo:
-            reasons.append(f"{self.name} at travel min {self.lo:g} {self.unit}: "
-                           "only motion towards max allowed")
-            value = 0.0
-        return value, reasons
+        """Clamp a requested velocity (clamp_axis); the accepted value and the reasons."""
+        return clamp_axis(self.name, self.unit, value, self.max_speed, self.x, self.lo, self.hi)
 
     def apply(self, value: float) -> None:
         self.target = value
