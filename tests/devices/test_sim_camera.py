@@ -71,3 +71,22 @@ def test_bad_render_and_clock_errors_name_the_cause() -> None:
         camera.advance_to(0.5)
     with pytest.raises(DeviceValueError, match="fps"):
         SimulatedCamera(clock_image, fps=-1.0)
+
+
+def test_wait_frame_wakes_when_the_clock_makes_a_frame_due() -> None:
+    """wait_frame blocks on the caller's clock, not on time: a frame made due from another
+    thread wakes it, and with nothing due it gives up after its timeout."""
+    import threading
+
+    camera = SimulatedCamera(lambda t: np.zeros((4, 6), np.uint8), fps=10.0, size_px=(4, 6),
+                             start_unix_s=1000.0)
+    assert camera.wait_frame(0.0) is False
+    woke = threading.Event()
+    waiter = threading.Thread(target=lambda: camera.wait_frame(60.0) and woke.set())
+    waiter.start()
+    camera.advance_to(0.1)
+    waiter.join(60.0)
+    assert woke.is_set()
+    frame = camera.grab()
+    assert frame is not None and camera.captured_unix_s(frame) == pytest.approx(1000.1)
+    assert camera.wait_frame(0.0) is False  # grabbed: nothing waits any more

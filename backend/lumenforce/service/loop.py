@@ -75,7 +75,7 @@ class LiveLoop:
     given, win); live: [live] settings (JPEG, decimation, CF map); cf_limit_n: the CF alarm
     threshold (N, default 0.3);
     on_cf(max_f_N, over_limit): called for every analysed frame with a force estimate;
-    frame_unix_s(frame): when the frame became available (default: when grab returned);
+    frame_unix_s(frame): when the frame was taken (default: the camera's captured_unix_s);
     robot_flags() -> {"jog_active", "estop", "insert_blocked"} for the robot messages;
     wall_mm: the wall polylines of the CF map (default: the analyzer's vessel boundary);
     on_device_error(device, message | None): a device failed (message) or recovered (None);
@@ -278,13 +278,8 @@ class LiveLoop:
 
     # --- frame worker -----------------------------------------------------------------------
     def _next_frame(self) -> Frame | None:
-        wait = getattr(self.camera, "wait_frame", None)
-        if callable(wait):
-            wait(0.1)
-        frame = self.camera.grab()
-        if frame is None and not callable(wait):
-            self._stop.wait(min(0.002, 0.25 / max(self.camera.fps, 1.0)))
-        return frame
+        self.camera.wait_frame(0.1)
+        return self.camera.grab()
 
     def stage(self) -> str:
         """What the frame worker is doing and for how long (for the monitoring watchdog)."""
@@ -337,7 +332,8 @@ class LiveLoop:
             return None
 
     def _process(self, frame: Frame) -> None:
-        captured = (self.frame_unix_s(frame) if self.frame_unix_s is not None else time.time())
+        captured = (self.frame_unix_s(frame) if self.frame_unix_s is not None
+                    else self.camera.captured_unix_s(frame))
         self._stage = (f"analysing frame {frame.index}", time.monotonic())
         analyzer = self._analyzer_now()
         rotation = self._rotation()

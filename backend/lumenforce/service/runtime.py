@@ -167,7 +167,7 @@ class Runtime:
         return LiveLoop(camera, _factory(self.settings, analyzer), self.hub, recorder,
                         self.robot.telemetry, self.ft_sensor, config=self.config,
                         cf_limit_n=self._safety.cf_limit_N, on_cf=jog.on_cf,
-                        frame_unix_s=getattr(camera, "captured_unix_s", None),
+                        frame_unix_s=camera.captured_unix_s,
                         robot_flags=self._robot_flags, wall_mm=twin.wall_polylines_mm(),
                         on_device_error=self._on_device_error)
 

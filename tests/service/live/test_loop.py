@@ -44,6 +44,12 @@ class FlakyCamera:
             raise DeviceError("USB camera unplugged (test)")
         return self.camera.grab()
 
+    def wait_frame(self, timeout_s):
+        return self.camera.wait_frame(timeout_s)
+
+    def captured_unix_s(self, frame):
+        return self.camera.captured_unix_s(frame)
+
     def status(self):
         return self.camera.status()
 
