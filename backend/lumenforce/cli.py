@@ -92,7 +92,7 @@ def ei_from_bending(
 
     profile = run_ei_from_bending(test_csv, out)
     typer.echo(f"{len(profile.distance_from_tip_mm)} positions, "
-               f"EI {profile.ei_mean_nmm2.min():.1f}..{profile.ei_mean_nmm2.max():.1f} N*mm^2 "
+               f"EI {profile.ei_mean_Nmm2.min():.1f}..{profile.ei_mean_Nmm2.max():.1f} N*mm^2 "
                f"-> {out}", err=True)
 
 

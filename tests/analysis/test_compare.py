@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from lumenforce.analysis.compare import CompareError, compare_contacts, read_contacts
-from lumenforce.analysis.outputs import CONTACT_COLUMNS, CsvLog
+from lumenforce.io.trial_files import CONTACT_COLUMNS, CsvLog
 
 
 def rows(frame, points_forces):

@@ -11,9 +11,9 @@ import cv2
 import numpy as np
 import pytest
 
-from lumenforce.analysis.config import trial_toml
 from lumenforce.analysis.run import analyze_video
-from lumenforce.bench.scenes import SEPARATED_SPECS
+from lumenforce.io.trial_files import trial_toml
+from lumenforce.sim.load_scenes import SEPARATED_SPECS
 from lumenforce.sim.render import RenderStyle, render_frame, render_roadmap
 from lumenforce.sim.scene import image_scene
 

@@ -11,15 +11,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from lumenforce.analysis.outputs import (
+from lumenforce.analysis.outputs import SUMMARY_KEYS, summarize, write_summary
+from lumenforce.io.trial_files import (
     CONTACT_COLUMNS,
     FRAME_COLUMNS,
-    SUMMARY_KEYS,
     CsvLog,
     OutputError,
     format_cell,
-    summarize,
-    write_summary,
 )
 
 BACKEND = Path(__file__).resolve().parents[2] / "backend"
@@ -72,7 +70,7 @@ def test_rows_survive_an_exception_mid_run(tmp_path):
 
 def test_rows_survive_a_killed_process(tmp_path):
     path = tmp_path / "contacts.csv"
-    code = ("import os, sys\nfrom lumenforce.analysis.outputs import CsvLog, CONTACT_COLUMNS\n"
+    code = ("import os, sys\nfrom lumenforce.io.trial_files import CsvLog, CONTACT_COLUMNS\n"
             "log = CsvLog(sys.argv[1], CONTACT_COLUMNS)\n"
             "log.write({'frame': 0, 'f_N': 0.5})\nlog.write({'frame': 1, 'f_N': 0.25})\n"
             "os._exit(3)  # no close, no buffer flush at exit\n")

@@ -6,9 +6,9 @@ import cv2
 import numpy as np
 import pytest
 
-from lumenforce.analysis.outputs import CONTACT_COLUMNS, CsvLog, OutputError
 from lumenforce.analysis.overlay import BLUE, GREEN, RED, YELLOW, OverlayError, OverlayWriter
 from lumenforce.analysis.plots import plot_cf_map, plot_cf_tracks
+from lumenforce.io.trial_files import CONTACT_COLUMNS, CsvLog, OutputError
 
 
 def _contacts():
@@ -93,7 +93,7 @@ def _dominant(pixel, bgr):
 
 def test_render_colours(tmp_path):
     frame, line, mask, contacts = _scene()
-    with OverlayWriter(tmp_path / "o.mp4", 20.0, (H, W), arrow_px_per_n=200.0) as writer:
+    with OverlayWriter(tmp_path / "o.mp4", 20.0, (H, W), arrow_px_per_N=200.0) as writer:
         out = writer.render(frame, line, mask, contacts, label="frame 0")
         assert writer.frames_written == 0
     assert out.shape == (H, W, 3) and out.dtype == np.uint8

@@ -37,9 +37,9 @@ def _at(shape: np.ndarray, s_mm: float) -> tuple[np.ndarray, np.ndarray]:
     return point, np.array([math.cos(theta), math.sin(theta)])
 
 
-def _normal_load(s_mm: float, force_n: float, sign: float, extra: list[dict[str, float]]
+def _normal_load(s_mm: float, force_N: float, sign: float, extra: list[dict[str, float]]
                  ) -> tuple[np.ndarray, np.ndarray]:
-    """The shape with a load of force_n at s_mm kept normal to the deformed wire (a
+    """The shape with a load of force_N at s_mm kept normal to the deformed wire (a
     frictionless contact: the dead load's direction iterated), and that load's direction."""
     direction = np.array([0.0, sign])
     grid = np.linspace(0.0, LENGTH_MM, 61)
@@ -48,8 +48,8 @@ def _normal_load(s_mm: float, force_n: float, sign: float, extra: list[dict[str,
     for _ in range(10):
         _, tangent = _at(shape, s_mm)
         direction = sign * np.array([-tangent[1], tangent[0]])
-        load = {"s_mm": s_mm, "fx_N": float(force_n * direction[0]),
-                "fy_N": float(force_n * direction[1])}
+        load = {"s_mm": s_mm, "fx_N": float(force_N * direction[0]),
+                "fy_N": float(force_N * direction[1])}
         shape = _solve([load, *extra])
     return shape, direction
 
@@ -159,8 +159,8 @@ def test_a_wire_pressed_over_a_convex_wall_corner():
     """The wire bends over the lip of an ostium: the wall turns away 25 degrees behind the
     touching point and 55 degrees ahead of it. A fit across the corner tilts the normal; the
     force is normal to the wire where it touches the corner."""
-    corner_s, force_n = 35.0, 0.04
-    shape, direction = _normal_load(corner_s, force_n, 1.0, [])
+    corner_s, force_N = 35.0, 0.04
+    shape, direction = _normal_load(corner_s, force_N, 1.0, [])
     point, tangent = _at(shape, corner_s)
     vertex = point - RADIUS_MM * direction
     away = -direction  # from the wire towards the wall side
@@ -180,7 +180,7 @@ def test_a_wire_pressed_over_a_convex_wall_corner():
     for r in results:
         contact = _nearest(r, point)
         assert math.dist((contact["x_mm"], contact["y_mm"]), _px(point)[0] * MM_PER_PX) < 1.0
-        assert contact["fn_N"] == pytest.approx(force_n, rel=0.08), contact
+        assert contact["fn_N"] == pytest.approx(force_N, rel=0.08), contact
         # the force's direction: normal to the wire there (within 5 degrees)
         f = np.array([contact["fx_N"], contact["fy_N"]])
         n = _image_normal(direction)

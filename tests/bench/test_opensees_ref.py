@@ -133,7 +133,7 @@ def test_rejects_rest_curvature_but_accepts_zero():
     assert out["reactions"][0]["f_N"] == pytest.approx(0.0, abs=1e-9)
 
 
-def _forward_positions(length_mm, profile, loads, n_el, ea_n=2.49e4, steps=50):
+def _forward_positions(length_mm, profile, loads, n_el, ea_N=2.49e4, steps=50):
     """Plain OpenSees FORCE-controlled solve on a uniform mesh; returns pin positions."""
     ops = ref.load_opensees()
     ops.wipe()
@@ -146,7 +146,7 @@ def _forward_positions(length_mm, profile, loads, n_el, ea_n=2.49e4, steps=50):
     d, ei = np.asarray(profile, float).T
     for k in range(n_el):
         ei_k = float(np.interp(length_mm - 0.5 * (s[k] + s[k + 1]), d, ei))
-        ops.element("elasticBeamColumn", k + 1, k + 1, k + 2, ea_n, 1.0, ei_k, 1)
+        ops.element("elasticBeamColumn", k + 1, k + 1, k + 2, ea_N, 1.0, ei_k, 1)
     ops.timeSeries("Linear", 1)
     ops.pattern("Plain", 1, 1)
     tags = [int(round(ld["s_mm"] / length_mm * n_el)) + 1 for ld in loads]

@@ -37,8 +37,8 @@ def test_recovers_known_mean_and_std():
     prof = ei_from_bending(*(np.asarray(c)[order] for c in (pos, sp, f, dl)))
     assert isinstance(prof, BendingProfile)
     np.testing.assert_array_equal(prof.distance_from_tip_mm, [0, 50, 100, 150, 200])
-    np.testing.assert_allclose(prof.ei_mean_nmm2, [8, 40, 150, 350, 350], rtol=1e-12)
-    np.testing.assert_allclose(prof.ei_std_nmm2, [1, 4, 10, 20, 0], rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(prof.ei_mean_Nmm2, [8, 40, 150, 350, 350], rtol=1e-12)
+    np.testing.assert_allclose(prof.ei_std_Nmm2, [1, 4, 10, 20, 0], rtol=1e-10, atol=1e-12)
     np.testing.assert_array_equal(prof.n_trials, [3, 3, 3, 3, 1])
     np.testing.assert_allclose(prof.ei_profile(), [[0, 8], [50, 40], [100, 150], [150, 350],
                                                    [200, 350]], rtol=1e-12)
@@ -52,15 +52,15 @@ def test_asymmetric_trials_std_ddof1():
     defl = [0.5, 1.0, 2.0]
     force = [48 * e * d / s**3 for e, d, s in zip(ei_rows, defl, spans, strict=True)]
     prof = ei_from_bending([5.0] * 3, spans, force, defl)
-    assert prof.ei_mean_nmm2[0] == pytest.approx(13.0)
-    assert prof.ei_std_nmm2[0] == pytest.approx(math.sqrt(13.0))
+    assert prof.ei_mean_Nmm2[0] == pytest.approx(13.0)
+    assert prof.ei_std_Nmm2[0] == pytest.approx(math.sqrt(13.0))
     assert prof.n_trials[0] == 3
 
 
 def test_result_is_read_only():
     prof = ei_from_bending([0.0], [30.0], [0.1], [1.0])
     with pytest.raises(ValueError):
-        prof.ei_mean_nmm2[0] = 1.0
+        prof.ei_mean_Nmm2[0] = 1.0
     with pytest.raises(AttributeError):
         prof.n_trials = np.array([2])  # type: ignore[misc]
 
@@ -72,10 +72,10 @@ def test_result_is_read_only():
         (([0.0, 10.0], [30.0], [0.1, 0.1], [1.0, 1.0]), "mismatched lengths"),
         (([0.0], [0.0], [0.1], [1.0]), "non-positive span_mm"),
         (([0.0], [-30.0], [0.1], [1.0]), "non-positive span_mm"),
-        (([0.0], [30.0], [0.0], [1.0]), "non-positive force_n"),
+        (([0.0], [30.0], [0.0], [1.0]), "non-positive force_N"),
         (([0.0], [30.0], [0.1], [-1.0]), "non-positive deflection_mm"),
         (([float("nan")], [30.0], [0.1], [1.0]), "position_mm: NaN"),
-        (([0.0], [30.0], [float("nan")], [1.0]), "force_n: NaN"),
+        (([0.0], [30.0], [float("nan")], [1.0]), "force_N: NaN"),
         (([0.0], [30.0], [0.1], [float("inf")]), "deflection_mm: NaN or infinite"),
         (([-1.0], [30.0], [0.1], [1.0]), "negative position_mm"),
         ((["a"], [30.0], [0.1], [1.0]), "position_mm: not numeric"),

@@ -5,7 +5,6 @@ import math
 import numpy as np
 import pytest
 
-from lumenforce.bench.scenes import NORMAL_LOAD_SPECS, normal_load_scene
 from lumenforce.core.fem import solve_case
 from lumenforce.core.fem.frame import BaseFrame
 from lumenforce.core.model_prep import (
@@ -17,6 +16,7 @@ from lumenforce.core.model_prep import (
     fit_base_frame,
     shape_error,
 )
+from lumenforce.sim.load_scenes import NORMAL_LOAD_SPECS, normal_load_scene
 
 SCENE = normal_load_scene(NORMAL_LOAD_SPECS[0])
 PLACEMENT = BaseFrame((310.0, 140.0), 2.4)  # the wire's base as seen in the image (mm)
@@ -58,7 +58,7 @@ def test_forces_come_back_in_the_image_frame_with_normal_and_tangential_parts(ki
     assert used == list(range(len(SCENE.s_mm)))
     assert case["length_mm"] == pytest.approx(250.0)
     forces = contact_forces_world(solve_case(case), frame, measured, used, kind=kind)
-    for got, truth in zip(forces, SCENE.forces_n, strict=True):
+    for got, truth in zip(forces, SCENE.forces_N, strict=True):
         fx, fy = PLACEMENT.vector_to_world(*truth)
         # the base tangent comes from the centerline (as from an image), not from the truth
         tol = 1e-2 * math.hypot(fx, fy) if kind == "wall" else 5e-2 * math.hypot(fx, fy)

@@ -10,9 +10,9 @@ from lumenforce.core.profiles import (
     GuidewireProfile,
     UnknownProfileError,
     get_profile,
-    rod_ea_n,
-    rod_ei_nmm2,
-    rod_kga_n,
+    rod_ea_N,
+    rod_ei_Nmm2,
+    rod_kga_N,
 )
 from lumenforce.errors import LumenForceError
 
@@ -100,7 +100,7 @@ def test_case_fields(name):
     assert set(f) == expected
     assert f["ei_profile"] == [list(r) for r in p.ei_profile]
     assert all(isinstance(v, float) for row in f["ei_profile"] for v in row)
-    assert f["ea_N"] == p.ea_n and f["kga_N"] == p.kga_n and f["diameter_mm"] == p.diameter_mm
+    assert f["ea_N"] == p.ea_N and f["kga_N"] == p.kga_N and f["diameter_mm"] == p.diameter_mm
     # kGA / EA = 0.9 / (2 * 1.33) for a solid circle
     assert f["kga_N"] / f["ea_N"] == pytest.approx(0.9 / 2.66, rel=1e-4)
 
@@ -108,16 +108,16 @@ def test_case_fields(name):
 def test_zipwire_axial_and_shear_stiffness_of_body_core():
     p = get_profile("zipwire-stiff-035")
     area = math.pi * 0.65**2 / 4  # 0.3318 mm^2 body core
-    assert p.ea_n == pytest.approx(40e3 * area, rel=1e-4)                  # ~1.327e4 N
-    assert p.kga_n == pytest.approx(0.9 * 40e3 / 2.66 * area, rel=1e-4)    # ~4.49e3 N
+    assert p.ea_N == pytest.approx(40e3 * area, rel=1e-4)                  # ~1.327e4 N
+    assert p.kga_N == pytest.approx(0.9 * 40e3 / 2.66 * area, rel=1e-4)    # ~4.49e3 N
 
 
 def test_rod_formulas_against_hand_values():
     # d = 1 mm, E = 64e3 / pi -> EI = 1000 exactly; EA = 16e3; kGA = 0.9 * 16e3 / 2.66
     e = 64e3 / math.pi
-    assert rod_ei_nmm2(e, 1.0) == pytest.approx(1000.0)
-    assert rod_ea_n(e, 1.0) == pytest.approx(16e3)
-    assert rod_kga_n(e, 1.0) == pytest.approx(0.9 * 16e3 / 2.66)
+    assert rod_ei_Nmm2(e, 1.0) == pytest.approx(1000.0)
+    assert rod_ea_N(e, 1.0) == pytest.approx(16e3)
+    assert rod_kga_N(e, 1.0) == pytest.approx(0.9 * 16e3 / 2.66)
 
 
 def test_unknown_profile_error_lists_names():
@@ -134,7 +134,7 @@ def test_unknown_profile_error_lists_names():
 def test_profile_is_frozen():
     p = get_profile("zipwire-stiff-035")
     with pytest.raises(AttributeError):
-        p.ea_n = 1.0  # type: ignore[misc]
+        p.ea_N = 1.0  # type: ignore[misc]
 
 
 def test_rotation_turns_the_tip_curvature_out_of_the_plane():

@@ -98,9 +98,9 @@ class Service:
             state = self.jog_for(min(abs(target - x) / 20.0, 2.0), speed)
         pytest.fail(f"could not bring the insertion into [{lo_mm}, {hi_mm}] mm: {state}")
 
-    def set_safety(self, cf_limit_n: float, stop_on_limit: bool) -> None:
+    def set_safety(self, cf_limit_N: float, stop_on_limit: bool) -> None:
         self.api("operator").put("/api/config/safety", json={
-            "cf_limit_N": cf_limit_n, "stop_on_limit": stop_on_limit}).raise_for_status()
+            "cf_limit_N": cf_limit_N, "stop_on_limit": stop_on_limit}).raise_for_status()
 
     def log_text(self) -> str:
         return self.log.read_text(errors="replace") if self.log.exists() else ""

@@ -38,7 +38,7 @@ def test_read_bending_csv_columns(tmp_path):
     assert len(tests.position_mm) == 7
     np.testing.assert_array_equal(tests.position_mm, [0, 0, 0, 100, 100, 100, 200])
     np.testing.assert_array_equal(tests.span_mm, [30.0] * 7)
-    assert tests.force_n[6] == pytest.approx(350.0 / 562.5)
+    assert tests.force_N[6] == pytest.approx(350.0 / 562.5)
 
 
 def test_run_ei_from_bending_and_round_trip(tmp_path):
@@ -48,8 +48,8 @@ def test_run_ei_from_bending_and_round_trip(tmp_path):
     lines = out.read_text(encoding="utf-8").splitlines()
     assert lines[0] == "distance_from_tip_mm,ei_Nmm2,ei_std_Nmm2,n_trials"
     assert len(lines) == 4 and lines[-1].endswith(",1")
-    np.testing.assert_allclose(prof.ei_mean_nmm2, [8.0, 150.0, 350.0], rtol=1e-12)
-    np.testing.assert_allclose(prof.ei_std_nmm2, [1.0, 10.0, 0.0], rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(prof.ei_mean_Nmm2, [8.0, 150.0, 350.0], rtol=1e-12)
+    np.testing.assert_allclose(prof.ei_std_Nmm2, [1.0, 10.0, 0.0], rtol=1e-9, atol=1e-12)
     assert read_ei_profile_csv(out) == prof.ei_profile()  # exact float round trip
 
 
@@ -78,7 +78,7 @@ def test_extra_columns_and_bom_allowed(tmp_path):
     p = tmp_path / "b.csv"
     p.write_text("note," + HEADER.replace(",trial", ",trial,operator")
                  + "x,0,30,0.1,1,1,ab\n", encoding="utf-8-sig")
-    assert read_bending_csv(p).force_n.tolist() == [0.1]
+    assert read_bending_csv(p).force_N.tolist() == [0.1]
 
 
 def _err(func, path):

@@ -6,7 +6,8 @@ import pytest
 
 from lumenforce.bench.sim import run_sim_bench
 from lumenforce.sim.camera_view import PhantomCamera
-from lumenforce.sim.phantom import Phantom, Vessel, get_phantom, lumen_mask
+from lumenforce.sim.phantom import Phantom, Vessel, lumen_mask
+from lumenforce.sim.phantom_library import get_phantom
 from lumenforce.sim.render import RenderStyle, render_frame
 
 CLEAN = RenderStyle(noise_sigma=0.0, illumination=0.0)

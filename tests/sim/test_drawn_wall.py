@@ -10,7 +10,8 @@ from scipy.spatial import cKDTree
 from lumenforce.core.profiles import get_profile
 from lumenforce.sim.camera_view import PhantomCamera
 from lumenforce.sim.distance_grid import phantom_grid, smooth_wall_polylines_mm, wire_wall
-from lumenforce.sim.phantom import get_phantom, wall_polylines_mm
+from lumenforce.sim.phantom import wall_polylines_mm
+from lumenforce.sim.phantom_library import get_phantom
 from lumenforce.sim.render import RenderStyle
 
 MM = 0.2  # mm per px, the twin's default

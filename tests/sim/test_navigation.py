@@ -8,7 +8,8 @@ import pytest
 from lumenforce.core.fem.element import element_state
 from lumenforce.core.profiles import get_profile
 from lumenforce.sim.navigation import GuidewireSimulator, NavigationSettings, SimulationError
-from lumenforce.sim.phantom import get_phantom, signed_distance, which_vessel
+from lumenforce.sim.phantom import signed_distance, which_vessel
+from lumenforce.sim.phantom_library import get_phantom
 
 PHANTOM = get_phantom("aortic-arch")
 WIRE = get_profile("stiff-035").case_fields()
@@ -40,7 +41,7 @@ def test_the_wire_is_in_equilibrium_with_the_wall_forces(pushed):
     # the clamp's reaction (the first element's internal force on the base node) balances the
     # wall forces on the wire: their sum is zero
     clamp = el.force[0, :2]
-    wall_total = state.point_force_n.sum(axis=0)
+    wall_total = state.point_force_N.sum(axis=0)
     assert np.abs(wall_total).max() > 1e-3
     assert np.allclose(clamp + wall_total, 0.0, atol=1e-5 * np.abs(wall_total).max())
 
@@ -57,7 +58,7 @@ def test_past_a_limit_point_the_wire_snaps_to_a_true_equilibrium(monkeypatch):
     assert walks
     state = sim.state
     el = element_state(sim._model(state.insertion_mm, 0.0), state.xy, state.psi)
-    wall_total = state.point_force_n.sum(axis=0)
+    wall_total = state.point_force_N.sum(axis=0)
     assert np.abs(wall_total).max() > 1e-3
     assert np.allclose(el.force[0, :2] + wall_total, 0.0, atol=1e-5)  # the solver tolerance
 
@@ -101,7 +102,7 @@ def _total_potential(sim, model, xy, psi):
     from lumenforce.sim.navigation import _contact_points
 
     cfg = sim.settings
-    strain = element_state(model, xy, psi).energy_nmm.sum()
+    strain = element_state(model, xy, psi).energy_Nmm.sum()
     depth, _, _ = sim._wall(_contact_points(xy))
     z = np.linspace(-12.0, max(12.0, depth.max() / cfg.onset_mm), 200001)
     softplus = np.logaddexp(0.0, z)
@@ -115,7 +116,7 @@ def test_a_frictionless_equilibrium_is_a_minimum_of_the_total_potential():
     for length in range(10, 141, 10):
         sim.step(float(length), 0.0)
     state = sim.state
-    assert len(state.point_force_n)  # the wire leans on the wall
+    assert len(state.point_force_N)  # the wire leans on the wall
     model = sim._model(state.insertion_mm, 0.0)
     base = _total_potential(sim, model, state.xy, state.psi)
     rng = np.random.default_rng(3)

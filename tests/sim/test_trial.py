@@ -12,7 +12,7 @@ import pytest
 
 from lumenforce.analysis.compare import compare_contacts, read_contacts
 from lumenforce.analysis.config import load_trial_config
-from lumenforce.analysis.outputs import CONTACT_COLUMNS
+from lumenforce.io.trial_files import CONTACT_COLUMNS
 
 
 @pytest.fixture(scope="module")

@@ -6,7 +6,7 @@ import numpy as np
 
 from lumenforce.core.profiles import get_profile
 from lumenforce.sim.navigation import GuidewireSimulator, NavigationSettings, WireState
-from lumenforce.sim.phantom import get_phantom
+from lumenforce.sim.phantom_library import get_phantom
 from lumenforce.sim.truth import truth_contacts
 
 SIM = GuidewireSimulator(get_phantom("aortic-arch"), get_profile("stiff-035").case_fields(),
@@ -48,5 +48,5 @@ def test_the_simulated_wire_in_the_arch_has_contacts_that_balance_the_clamp():
     rows = truth_contacts(sim, state)
     assert rows
     total = np.sum([[r["fx_N"], r["fy_N"]] for r in rows], axis=0)
-    all_points = np.array([sim.frame.vector_to_world(*f) for f in state.point_force_n]).sum(0)
-    assert np.allclose(total, all_points, atol=len(state.point_force_n) * 1e-3)
+    all_points = np.array([sim.frame.vector_to_world(*f) for f in state.point_force_N]).sum(0)
+    assert np.allclose(total, all_points, atol=len(state.point_force_N) * 1e-3)

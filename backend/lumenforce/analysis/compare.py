@@ -27,7 +27,7 @@ class CompareError(LumenForceError, ValueError):
 
 @dataclass(frozen=True)
 class Comparison:
-    """truth: truth contacts (>= min_truth_n); matched: of them, with an estimate within
+    """truth: truth contacts (>= min_truth_N); matched: of them, with an estimate within
     match_mm; median_rel_error / p90_rel_error: of |fn_est - fn_true| / fn_true over the
     matched; median_signed_error: the bias; truth_max / estimate_max: (frame, x_mm, y_mm, f_N)
     of the strongest contact in each (the force map's maximum); max_distance_mm between them."""
@@ -83,22 +83,22 @@ class Matches:
     (N) and the estimate's distance (mm); truth: how many truth contacts there were."""
 
     frame: np.ndarray
-    truth_fn_n: np.ndarray
-    estimate_fn_n: np.ndarray
+    truth_fn_N: np.ndarray
+    estimate_fn_N: np.ndarray
     distance_mm: np.ndarray
     truth: int
 
     @property
     def rel_error(self) -> np.ndarray:
-        return (self.estimate_fn_n - self.truth_fn_n) / self.truth_fn_n
+        return (self.estimate_fn_N - self.truth_fn_N) / self.truth_fn_N
 
 
 def match_contacts(truth_rows: Sequence[Mapping[str, float]],
                    estimate_rows: Sequence[Mapping[str, float]], match_mm: float = MATCH_MM,
-                   min_truth_n: float = MIN_TRUTH_N) -> Matches:
-    """Match each frame's truth contacts (fn >= min_truth_n) to its estimates: one to one,
+                   min_truth_N: float = MIN_TRUTH_N) -> Matches:
+    """Match each frame's truth contacts (fn >= min_truth_N) to its estimates: one to one,
     the assignment of least total distance, a pair kept within match_mm."""
-    truth = [r for r in truth_rows if r["fn_N"] >= min_truth_n]
+    truth = [r for r in truth_rows if r["fn_N"] >= min_truth_N]
     estimates = _by_frame(estimate_rows)
     pairs: list[tuple[int, float, float, float]] = []
     for frame, rows in _by_frame(truth).items():
@@ -118,12 +118,12 @@ def match_contacts(truth_rows: Sequence[Mapping[str, float]],
 
 def compare_contacts(truth_rows: Sequence[Mapping[str, float]],
                      estimate_rows: Sequence[Mapping[str, float]], match_mm: float = MATCH_MM,
-                     min_truth_n: float = MIN_TRUTH_N) -> Comparison:
+                     min_truth_N: float = MIN_TRUTH_N) -> Comparison:
     """Match each frame's truth contacts to its estimates (one to one, nearest first, within
     match_mm) and compare their normal forces."""
-    matches = match_contacts(truth_rows, estimate_rows, match_mm, min_truth_n)
+    matches = match_contacts(truth_rows, estimate_rows, match_mm, min_truth_N)
     err = matches.rel_error
-    truth = [r for r in truth_rows if r["fn_N"] >= min_truth_n]
+    truth = [r for r in truth_rows if r["fn_N"] >= min_truth_N]
     truth_max, estimate_max = _strongest(truth), _strongest(list(estimate_rows))
     return Comparison(
         truth=matches.truth, matched=len(err),

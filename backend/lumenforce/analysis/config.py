@@ -365,24 +365,3 @@ def load_trial_config(path: str | Path) -> TrialConfig:
     return trial_config_from_dict(read_toml(path), path, path.parent)
 
 
-def trial_toml(mm_per_px: float, base_px: tuple[float, float], profile: str = "stiff-035",
-               roadmap: str = "first_frame", contact: str = "wall", diameter_mm: float = 0.89,
-               header: str = "", telemetry: str | None = None,
-               contact_distance_px: float = 3.0) -> str:
-    """The text of a TRIAL.toml with a scale calibration (what simulate and tests write)."""
-    robot = "" if telemetry is None else f'[robot]\ntelemetry = "{telemetry}"\n'
-    return f"""{header}[calibration]
-mm_per_px = {mm_per_px}
-[base]
-point_px = [{base_px[0]:.3f}, {base_px[1]:.3f}]
-[guidewire]
-profile = "{profile}"
-diameter_mm = {diameter_mm}
-[segmentation]
-wire_polarity = "dark"
-wire_threshold = "otsu"
-contact_distance_px = {contact_distance_px}
-roadmap = "{roadmap}"
-[model]
-contact = "{contact}"
-{robot}"""

@@ -7,104 +7,20 @@ CSV cells: integers as is, floats rounded to 10 significant digits in their shor
 
 from __future__ import annotations
 
-import csv
 import json
 import math
-import numbers
-import os
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from lumenforce.errors import LumenForceError
+from lumenforce.io.trial_files import SUSPECT, OutputError
 from lumenforce.values import finite_or_none
 
-CONTACT_COLUMNS = ("frame", "t_s", "contact_id", "s_mm", "x_mm", "y_mm", "fx_N", "fy_N", "f_N",
-                   "fn_N", "ft_N")
-"""contacts.csv: one row per contact and frame (SI-ish units: s, mm, N)."""
-FRAME_COLUMNS = ("frame", "t_s", "status", "length_mm", "tip_x_mm", "tip_y_mm", "n_contacts",
-                 "max_f_N", "max_stress_MPa", "shape_rmse_mm", "shape_maxe_mm", "seconds")
-"""frames.csv: one row per frame; status ok, suspect (forces shown, the model misses the
-measured wire by more than the shape tolerance), no_wire, no_convergence, ..."""
-SUSPECT = "suspect"
-WITH_FORCES = ("ok", SUSPECT)  # statuses whose frames carry contact forces
 SUMMARY_KEYS = ("frames", "fps", "duration_s", "max_cf_N", "mean_cf_N", "cf_time_integral_Ns",
                 "max_length_mm", "mean_length_mm", "mean_deflection_mm", "shape_rmse_mm",
                 "shape_maxe_mm")
-
-
-class OutputError(LumenForceError, OSError):
-    """An output file that cannot be written; the message names the file."""
-
-
-def format_cell(value: Any) -> str:
-    """One CSV cell: '' for None/NaN, ints plain, floats to 10 significant digits, shortest."""
-    if value is None:
-        return ""
-    if isinstance(value, bool | np.bool_):
-        return str(int(value))
-    if isinstance(value, numbers.Integral):
-        return str(int(value))
-    if isinstance(value, numbers.Real):
-        x = float(value)
-        if math.isnan(x):
-            return ""
-        return repr(float(f"{x:.10g}")) if math.isfinite(x) else ("inf" if x > 0 else "-inf")
-    return str(value)
-
-
-class CsvLog:
-    """CSV file written one row at a time: header at open, each ``write`` flushed.
-
-    ``write`` takes a mapping (missing columns -> empty cell; unknown keys -> KeyError) or a
-    sequence of len(columns) values. Use as a context manager or call ``close()``.
-    """
-
-    def __init__(self, path: str | Path, columns: Sequence[str], fsync: bool = False) -> None:
-        self.path, self.columns, self.fsync = Path(path), tuple(columns), fsync
-        self.rows = 0
-        try:
-            self._fh = open(self.path, "w", encoding="utf-8", newline="")
-        except OSError as exc:
-            raise OutputError(f"{self.path}: cannot write ({exc.strerror or exc})") from None
-        self._writer = csv.writer(self._fh, lineterminator="\n")
-        self._emit(self.columns)
-
-    def _emit(self, cells: Sequence[str]) -> None:
-        try:
-            self._writer.writerow(cells)
-            self._fh.flush()
-            if self.fsync:
-                os.fsync(self._fh.fileno())
-        except OSError as exc:
-            raise OutputError(f"{self.path}: cannot write ({exc.strerror or exc})") from None
-
-    def write(self, row: Mapping[str, Any] | Sequence[Any]) -> None:
-        """Append one row (see the class docstring)."""
-        if isinstance(row, Mapping):
-            unknown = set(row) - set(self.columns)
-            if unknown:
-                raise KeyError(f"{self.path}: unknown column(s) {sorted(unknown)}")
-            values = [row.get(c) for c in self.columns]
-        else:
-            values = list(row)
-            if len(values) != len(self.columns):
-                raise ValueError(f"{self.path}: row has {len(values)} values, "
-                                 f"expected {len(self.columns)}")
-        self._emit([format_cell(v) for v in values])
-        self.rows += 1
-
-    def close(self) -> None:
-        if not self._fh.closed:
-            self._fh.close()
-
-    def __enter__(self) -> CsvLog:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
 
 
 def _values(a: Sequence[float | None] | np.ndarray, n: int, name: str) -> np.ndarray:
@@ -114,14 +30,14 @@ def _values(a: Sequence[float | None] | np.ndarray, n: int, name: str) -> np.nda
     return arr
 
 
-def summarize(t_s: Sequence[float], max_f_n: Sequence[float | None], length_mm: Sequence,
+def summarize(t_s: Sequence[float], max_f_N: Sequence[float | None], length_mm: Sequence,
               deflection_mm: Sequence, shape_rmse_mm: Sequence, shape_maxe_mm: Sequence,
               fps: float, status: Sequence[str] | None = None) -> dict:
     """Summary of a run from per-frame values (None/NaN where a frame has no value).
 
-    ``max_f_n`` is each frame's maximal CF [N]: 0 for an ok frame without contacts, NaN for a
+    ``max_f_N`` is each frame's maximal CF [N]: 0 for an ok frame without contacts, NaN for a
     failed frame. Only frames with a value count. frames = number of frames; duration_s =
-    frames / fps; max_cf_N = peak of max_f_n; cf_time_integral_Ns = trapezoid rule over the
+    frames / fps; max_cf_N = peak of max_f_N; cf_time_integral_Ns = trapezoid rule over the
     frames with a value (a failed frame is bridged linearly); mean_cf_N = that integral over
     the time span of those frames (the single value if only one); max/mean_length_mm and
     mean_deflection_mm over frames with a value; shape_rmse_mm = sqrt(mean(rmse^2)) (pooled
@@ -131,7 +47,7 @@ def summarize(t_s: Sequence[float], max_f_n: Sequence[float | None], length_mm: 
     """
     t = np.asarray(t_s, dtype=float).reshape(-1)
     n = t.size
-    cf = _values(max_f_n, n, "max_f_N")
+    cf = _values(max_f_N, n, "max_f_N")
     length = _values(length_mm, n, "length_mm")
     defl = _values(deflection_mm, n, "deflection_mm")
     rmse = _values(shape_rmse_mm, n, "shape_rmse_mm")
@@ -171,12 +87,12 @@ def summarize(t_s: Sequence[float], max_f_n: Sequence[float | None], length_mm: 
     }
 
 
-def write_summary(path: str | Path, t_s: Sequence[float], max_f_n: Sequence[float | None],
+def write_summary(path: str | Path, t_s: Sequence[float], max_f_N: Sequence[float | None],
                   length_mm: Sequence, deflection_mm: Sequence, shape_rmse_mm: Sequence,
                   shape_maxe_mm: Sequence, fps: float, extra: Mapping[str, Any] | None = None,
                   status: Sequence[str] | None = None) -> dict:
     """Compute :func:`summarize`, add ``extra`` keys, write it as JSON (null for missing)."""
-    summary = summarize(t_s, max_f_n, length_mm, deflection_mm, shape_rmse_mm, shape_maxe_mm,
+    summary = summarize(t_s, max_f_N, length_mm, deflection_mm, shape_rmse_mm, shape_maxe_mm,
                         fps, status)
     summary.update(extra or {})
     path = Path(path)

@@ -33,17 +33,17 @@ def _fixed(points: np.ndarray) -> np.ndarray:
 class OverlayWriter:
     """H.264 video of annotated frames of ``size`` (H, W) at ``fps`` [1/s].
 
-    Arrows are ``arrow_px_per_n`` px long per newton (default 0.5 * min(H, W), so 0.1 N is
+    Arrows are ``arrow_px_per_N`` px long per newton (default 0.5 * min(H, W), so 0.1 N is
     5 % of the smaller image side), capped at 0.45 * min(H, W).
     """
 
     def __init__(self, path: str | Path, fps: float, size: tuple[int, int],
-                 arrow_px_per_n: float | None = None) -> None:
+                 arrow_px_per_N: float | None = None) -> None:
         self.path, self.size = Path(path), (int(size[0]), int(size[1]))
         if not (np.isfinite(fps) and fps > 0) or min(self.size) <= 0:
             raise OverlayError(f"{self.path}: bad overlay fps {fps!r} or size {size!r}")
         short = min(self.size)
-        self.arrow_px_per_n = 0.5 * short if arrow_px_per_n is None else float(arrow_px_per_n)
+        self.arrow_px_per_N = 0.5 * short if arrow_px_per_N is None else float(arrow_px_per_N)
         self._max_arrow = 0.45 * short
         self._thick = max(1, round(short / 400))
         self.frames_written = 0
@@ -79,7 +79,7 @@ class OverlayWriter:
             cv2.circle(img, tuple(_fixed(p)), 6 * t << _SHIFT, RED, t, cv2.LINE_AA, _SHIFT)
             d = np.asarray(direction, dtype=float)
             norm = float(np.hypot(*d))
-            length = min(abs(float(magnitude)) * self.arrow_px_per_n, self._max_arrow)
+            length = min(abs(float(magnitude)) * self.arrow_px_per_N, self._max_arrow)
             if norm > 0 and np.isfinite(length) and length >= 1:
                 tip = p + d / norm * length
                 cv2.arrowedLine(img, tuple(_fixed(p)), tuple(_fixed(tip)), YELLOW, t,

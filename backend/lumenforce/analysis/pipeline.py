@@ -14,6 +14,8 @@ from typing import Any
 import cv2
 import numpy as np
 
+from lumenforce.io.trial_files import CONTACT_COLUMNS, SUSPECT, WITH_FORCES
+
 from ..core.calibration import Calibration
 from ..core.inverse import InverseFit, solve_frame
 from ..core.model_prep import MeasuredContact, MeasuredWire, contact_deflections
@@ -24,7 +26,6 @@ from ..core.segmentation.types import FrameSegmentation, SegmentationParams
 from ..core.tracking import ContactTracker
 from ..errors import ConvergenceError
 from .config import CalibrationConfig, GuidewireConfig, ModelConfig, SegmentationConfig
-from .outputs import CONTACT_COLUMNS, SUSPECT, WITH_FORCES
 
 
 @dataclass

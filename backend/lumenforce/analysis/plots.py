@@ -17,7 +17,7 @@ matplotlib.use("Agg")
 import numpy as np  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
-from lumenforce.analysis.outputs import OutputError  # noqa: E402
+from lumenforce.io.trial_files import OutputError
 
 MAX_LEGEND_TRACKS = 12
 """Above this many contacts the legend lists only the maximal-CF band."""

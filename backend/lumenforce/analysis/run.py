@@ -10,10 +10,12 @@ from typing import Any
 
 import numpy as np
 
+from lumenforce.io.trial_files import CONTACT_COLUMNS, FRAME_COLUMNS, WITH_FORCES, CsvLog
+
 from ..core.calibration import Calibration
 from ..errors import LumenForceError
 from .config import load_trial_config
-from .outputs import CONTACT_COLUMNS, FRAME_COLUMNS, WITH_FORCES, CsvLog, write_summary
+from .outputs import write_summary
 from .overlay import OverlayWriter
 from .pipeline import FrameAnalyzer, FrameResult, build_analyzer
 from .telemetry import load_robot_track

@@ -12,9 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import LumenForceError
-
-ROBOT_COLUMNS = ("t_s", "insertion_mm", "rotation_deg", "insertion_mm_s", "rotation_deg_s")
-"""robot.csv: one row per telemetry sample (s, mm, deg, mm/s, deg/s)."""
+from ..io.trial_files import ROBOT_COLUMNS
 
 
 class TelemetryError(LumenForceError, ValueError):

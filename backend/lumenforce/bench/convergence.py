@@ -19,7 +19,7 @@ import numpy as np
 from ..core.continuum import solve_continuum
 from ..core.fem import solve_case
 from ..core.profiles import get_profile
-from .scenes import NORMAL_LOAD_SPECS, normal_load_scene
+from ..sim.load_scenes import NORMAL_LOAD_SPECS, normal_load_scene
 
 MATERIAL: dict[str, Any] = {"length_mm": 250.0, **get_profile("zipwire-stiff-035").case_fields()}
 ELEMENT_COUNTS = (25, 50, 100, 200, 400)
@@ -31,7 +31,7 @@ class ReferenceCase:
 
     kind: str  # "contacts" or "prescribed"
     case: dict[str, Any]
-    forces_n: np.ndarray
+    forces_N: np.ndarray
 
 
 def contact_references() -> list[ReferenceCase]:
@@ -45,7 +45,7 @@ def contact_references() -> list[ReferenceCase]:
     for spec in NORMAL_LOAD_SPECS:
         scene = normal_load_scene(spec)
         loads = [{"s_mm": float(s), "fx_N": float(f[0]), "fy_N": float(f[1])}
-                 for s, f in zip(scene.s_mm, scene.forces_n, strict=True)]
+                 for s, f in zip(scene.s_mm, scene.forces_N, strict=True)]
         shape = np.array(solve_continuum({**scene.material, "loads": loads}, rtol=1e-12,
                                          guess={"shape": scene.shape.tolist()})["shape"])
         contacts = []
@@ -54,7 +54,7 @@ def contact_references() -> list[ReferenceCase]:
             contacts.append({"s_mm": float(s), "x_mm": float(row[1]), "y_mm": float(row[2]),
                              "nx": float(n[0]), "ny": float(n[1])})
         out.append(ReferenceCase("contacts", {**scene.material, "contacts": contacts},
-                                 scene.forces_n))
+                                 scene.forces_N))
     return out
 
 
@@ -98,7 +98,7 @@ def relative_errors(reference: ReferenceCase, elements: int | None) -> np.ndarra
     result = solve_case(case)
     key = "contact_forces" if reference.kind == "contacts" else "reactions"
     got = np.array([[f["fx_N"], f["fy_N"]] for f in result[key]])
-    return np.hypot(*(got - reference.forces_n).T) / np.hypot(*reference.forces_n.T)
+    return np.hypot(*(got - reference.forces_N).T) / np.hypot(*reference.forces_N.T)
 
 
 def convergence_table(references: list[ReferenceCase],
@@ -123,7 +123,7 @@ def run_convergence_bench(echo: Callable[[str], None] = print) -> None:
     for label, refs in (("wall contacts", contact_references()),
                         ("pinned points", pinned_references())):
         rows = convergence_table(refs)
-        points = sum(len(r.forces_n) for r in refs)
+        points = sum(len(r.forces_N) for r in refs)
         echo(f"{label}: {len(refs)} cases, {points} points; relative force error vs continuum")
         echo("  elements    max error  median error")
         for n, worst, median in rows:

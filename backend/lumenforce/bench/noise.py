@@ -12,7 +12,7 @@ from collections.abc import Callable
 import numpy as np
 
 from ..core.fem import solve_case
-from .scenes import Scene, vessel_scene
+from ..sim.load_scenes import Scene, vessel_scene
 
 
 def noise_scenes() -> list[Scene]:
@@ -29,7 +29,7 @@ def noise_study(scenes: list[Scene], sigma_mm: float = 0.05, draws: int = 12,
     rng = np.random.default_rng(seed)
     errors: dict[str, list[float]] = {"contacts": [], "prescribed": []}
     for scene in scenes:
-        truth = np.hypot(*scene.forces_n.T)
+        truth = np.hypot(*scene.forces_N.T)
         for _ in range(draws):
             noise = rng.normal(0.0, sigma_mm, size=(len(truth), 2))
             for kind, items, key in (("contacts", scene.contacts(), "contact_forces"),
@@ -39,7 +39,7 @@ def noise_study(scenes: list[Scene], sigma_mm: float = 0.05, draws: int = 12,
                     item["y_mm"] += dy
                 result = solve_case({**scene.material, kind: items})
                 got = np.array([[f["fx_N"], f["fy_N"]] for f in result[key]])
-                errors[kind] += list(np.hypot(*(got - scene.forces_n).T) / truth)
+                errors[kind] += list(np.hypot(*(got - scene.forces_N).T) / truth)
     return {kind: np.array(values) for kind, values in errors.items()}
 
 

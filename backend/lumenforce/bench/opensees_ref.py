@@ -184,8 +184,8 @@ def _build(ops: ModuleType, case: dict, s_nodes: np.ndarray, pins: list[tuple[fl
     displacement history (mm) at pseudo-times lams. Returns the element type used.
     """
     length_mm = s_nodes[-1]
-    ea_n = float(case.get("ea_N") or DEFAULT_EA_N)
-    kga_n = case.get("kga_N")
+    ea_N = float(case.get("ea_N") or DEFAULT_EA_N)
+    kga_N = case.get("kga_N")
     ei = _ei_at(case, length_mm, 0.5 * (s_nodes[:-1] + s_nodes[1:]))
     ops.model("basic", "-ndm", 2, "-ndf", 3)
     for k, s in enumerate(s_nodes):
@@ -193,10 +193,10 @@ def _build(ops: ModuleType, case: dict, s_nodes: np.ndarray, pins: list[tuple[fl
     ops.fix(1, 1, 1, 1)
     ops.geomTransf("Corotational", 1)
     for k, ei_k in enumerate(ei):
-        if kga_n is None:
-            ops.element("elasticBeamColumn", k + 1, k + 1, k + 2, ea_n, 1.0, float(ei_k), 1)
+        if kga_N is None:
+            ops.element("elasticBeamColumn", k + 1, k + 1, k + 2, ea_N, 1.0, float(ei_k), 1)
         else:
-            ops.section("Elastic", k + 1, 1.0, ea_n, float(ei_k), 1.0, float(kga_n) / ea_n)
+            ops.section("Elastic", k + 1, 1.0, ea_N, float(ei_k), 1.0, float(kga_N) / ea_N)
             ops.beamIntegration("Lobatto", k + 1, k + 1, 3)
             ops.element("forceBeamColumn", k + 1, k + 1, k + 2, 1, k + 1)
     tag = 0
@@ -216,7 +216,7 @@ def _build(ops: ModuleType, case: dict, s_nodes: np.ndarray, pins: list[tuple[fl
     ops.algorithm("Newton")
     ops.integrator("LoadControl", float(lams[1] - lams[0]))  # reset by _march
     ops.analysis("Static")
-    return "elasticBeamColumn" if kga_n is None else "forceBeamColumn+ElasticShearSection"
+    return "elasticBeamColumn" if kga_N is None else "forceBeamColumn+ElasticShearSection"
 
 
 def _march(ops: ModuleType, tags: list[int], predict, n_steps: int, max_halvings: int,

@@ -16,7 +16,7 @@ import numpy as np
 from ..core.profiles import get_profile
 from ..sim.camera_view import PhantomCamera
 from ..sim.navigation import GuidewireSimulator
-from ..sim.phantom import get_phantom
+from ..sim.phantom_library import get_phantom
 
 FRAME_PERIOD_MS = 1000.0 / 30.0
 

@@ -21,7 +21,7 @@ import numpy as np
 
 from ..core.fem import solve_case
 from ..core.fem.case import DEFAULT_ELEMENTS
-from .scenes import Scene, vessel_scene
+from ..sim.load_scenes import Scene, vessel_scene
 
 NOISE_MM = 0.02
 

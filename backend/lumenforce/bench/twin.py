@@ -48,7 +48,7 @@ def _read_frames(path: Path) -> list[dict[str, Any]]:
 
 
 def _band(matches: Matches, lo: float, hi: float) -> dict[str, float]:
-    inside = (matches.truth_fn_n >= lo) & (matches.truth_fn_n < hi)
+    inside = (matches.truth_fn_N >= lo) & (matches.truth_fn_N < hi)
     err = matches.rel_error[inside]
     return {"n": int(inside.sum()),
             "median": float(np.median(np.abs(err))) if len(err) else math.nan}
@@ -61,7 +61,7 @@ def score_trial(truth_rows: Sequence[dict[str, float]], estimate_rows: Sequence[
     counted = {r["frame"] for r in frame_rows if r["status"] == "ok"}
     matches = match_contacts(truth_rows, estimate_rows, MATCH_MM, MIN_TRUTH_N)
     err = matches.rel_error
-    strong = matches.truth_fn_n >= 0.030
+    strong = matches.truth_fn_N >= 0.030
     truth_top = max(truth_rows, key=lambda r: r["f_N"], default=None)
     shown = [r for r in estimate_rows if r["frame"] in counted]
     est_top = max(shown, key=lambda r: r["f_N"], default=None)
@@ -103,12 +103,12 @@ def pooled(scores: Iterable[dict[str, Any]]) -> dict[str, Any]:
     scores = list(scores)
     parts = [s["_matches"] for s in scores]
     matches = Matches(np.concatenate([m.frame for m in parts]),
-                      np.concatenate([m.truth_fn_n for m in parts]),
-                      np.concatenate([m.estimate_fn_n for m in parts]),
+                      np.concatenate([m.truth_fn_N for m in parts]),
+                      np.concatenate([m.estimate_fn_N for m in parts]),
                       np.concatenate([m.distance_mm for m in parts]),
                       sum(m.truth for m in parts))
     err = matches.rel_error
-    strong = matches.truth_fn_n >= 0.030
+    strong = matches.truth_fn_N >= 0.030
     return {
         "truth": matches.truth, "matched": len(err),
         "recall": len(err) / matches.truth if matches.truth else math.nan,

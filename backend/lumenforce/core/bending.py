@@ -20,7 +20,7 @@ class BendingTests(NamedTuple):
 
     position_mm: NDArray[np.float64]
     span_mm: NDArray[np.float64]
-    force_n: NDArray[np.float64]
+    force_N: NDArray[np.float64]
     deflection_mm: NDArray[np.float64]
 
 
@@ -29,20 +29,20 @@ class BendingProfile:
     """EI per tested position, sorted by distance from the tip; read-only arrays of shape (m,)."""
 
     distance_from_tip_mm: NDArray[np.float64]
-    ei_mean_nmm2: NDArray[np.float64]
-    ei_std_nmm2: NDArray[np.float64]  # sample std (ddof=1); 0 for a single trial
+    ei_mean_Nmm2: NDArray[np.float64]
+    ei_std_Nmm2: NDArray[np.float64]  # sample std (ddof=1); 0 for a single trial
     n_trials: NDArray[np.int64]
 
     def ei_profile(self) -> list[list[float]]:
         """Solver table [[distance_from_tip_mm, EI_mean_Nmm2], ...] as plain floats."""
         return [[float(d), float(e)] for d, e in zip(self.distance_from_tip_mm,
-                                                     self.ei_mean_nmm2, strict=True)]
+                                                     self.ei_mean_Nmm2, strict=True)]
 
 
-def three_point_ei(span_mm: ArrayLike, force_n: ArrayLike, deflection_mm: ArrayLike) -> NDArray:
+def three_point_ei(span_mm: ArrayLike, force_N: ArrayLike, deflection_mm: ArrayLike) -> NDArray:
     """EI = F S^3 / (48 delta) [N mm^2], elementwise (no validation)."""
     s = np.asarray(span_mm, dtype=float)
-    return np.asarray(force_n, dtype=float) * s**3 / (48.0 * np.asarray(deflection_mm, dtype=float))
+    return np.asarray(force_N, dtype=float) * s**3 / (48.0 * np.asarray(deflection_mm, dtype=float))
 
 
 def _column(name: str, values: ArrayLike) -> NDArray[np.float64]:
@@ -58,7 +58,7 @@ def _column(name: str, values: ArrayLike) -> NDArray[np.float64]:
     return arr
 
 
-def ei_from_bending(position_mm: ArrayLike, span_mm: ArrayLike, force_n: ArrayLike,
+def ei_from_bending(position_mm: ArrayLike, span_mm: ArrayLike, force_N: ArrayLike,
                     deflection_mm: ArrayLike) -> BendingProfile:
     """Group three-point-bending rows by position (exact equality) into an EI profile.
 
@@ -70,7 +70,7 @@ def ei_from_bending(position_mm: ArrayLike, span_mm: ArrayLike, force_n: ArrayLi
     cols = {
         "position_mm": _column("position_mm", position_mm),
         "span_mm": _column("span_mm", span_mm),
-        "force_n": _column("force_n", force_n),
+        "force_N": _column("force_N", force_N),
         "deflection_mm": _column("deflection_mm", deflection_mm),
     }
     lengths = {k: v.size for k, v in cols.items()}
@@ -78,7 +78,7 @@ def ei_from_bending(position_mm: ArrayLike, span_mm: ArrayLike, force_n: ArrayLi
         raise ValueError(f"mismatched lengths: {lengths}")
     if lengths["position_mm"] == 0:
         raise ValueError("empty input: no bending tests given")
-    for name in ("span_mm", "force_n", "deflection_mm"):
+    for name in ("span_mm", "force_N", "deflection_mm"):
         bad = np.flatnonzero(cols[name] <= 0.0)
         if bad.size:
             raise ValueError(f"non-positive {name} at row {int(bad[0])}: "
@@ -88,7 +88,7 @@ def ei_from_bending(position_mm: ArrayLike, span_mm: ArrayLike, force_n: ArrayLi
         raise ValueError(f"negative position_mm at row {int(bad[0])}: "
                          f"{cols['position_mm'][bad[0]]!r} (distance from tip must be >= 0)")
 
-    ei = three_point_ei(cols["span_mm"], cols["force_n"], cols["deflection_mm"])
+    ei = three_point_ei(cols["span_mm"], cols["force_N"], cols["deflection_mm"])
     dist, inverse, counts = np.unique(cols["position_mm"], return_inverse=True, return_counts=True)
     sums = np.bincount(inverse, weights=ei, minlength=dist.size)
     mean = sums / counts

@@ -250,7 +250,7 @@ def _solve_from_rest(sy: ShootingSystem, tol: float) -> np.ndarray:
     out = _newton(sy, _initial(sy), tol)
     if out is None:
         raise ValueError("continuum: rest shape did not converge")
-    k_ref = float(np.min(sy.beam.ei_nmm2)) / sy.length**3  # N/mm, softer than any wire mode
+    k_ref = float(np.min(sy.beam.ei_Nmm2)) / sy.length**3  # N/mm, softer than any wire mode
     sy.pres_mode = "spring" if sy.nj else "off"
 
     def springs(t: float) -> None:

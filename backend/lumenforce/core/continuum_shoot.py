@@ -27,14 +27,14 @@ class Beam:
 
     length_mm: float
     ei_d_mm: np.ndarray  # ascending distances from the tip, shape (p,)
-    ei_nmm2: np.ndarray  # EI at those distances, shape (p,)
+    ei_Nmm2: np.ndarray  # EI at those distances, shape (p,)
     k0_d_mm: np.ndarray
     k0_per_mm: np.ndarray
     c_axial: float  # 1/EA (0 = inextensible)
     c_shear: float  # 1/kGA (0 = no shear)
 
     def ei(self, s_mm: np.ndarray) -> np.ndarray:
-        return np.interp(self.length_mm - np.asarray(s_mm), self.ei_d_mm, self.ei_nmm2)
+        return np.interp(self.length_mm - np.asarray(s_mm), self.ei_d_mm, self.ei_Nmm2)
 
     def kappa0(self, s_mm: np.ndarray) -> np.ndarray:
         return np.interp(self.length_mm - np.asarray(s_mm), self.k0_d_mm, self.k0_per_mm)
@@ -166,7 +166,7 @@ class ShootingSystem:
         self.nf, self.nj, self.nk = len(fixed_s), len(pres_node), len(con_p)
         self.ng = 1 + 2 * self.nj + 2 * self.nk
         self.nz = self.ng + 4 * self.nf
-        self.m_ref = float(np.max(beam.ei_nmm2)) / self.length
+        self.m_ref = float(np.max(beam.ei_Nmm2)) / self.length
         self.f_ref = self.m_ref / self.length
         self.mu, self.k, self.nu, self.iterations = 0.0, 0.0, 1.0, 0
         self.pres_mode, self.con_mode = "off", ["off"] * self.nk  # con: off|fixed|free

@@ -28,20 +28,20 @@ SHEAR_COEFF_CIRCLE = 0.9
 INCH_MM = 25.4
 
 
-def rod_ei_nmm2(e_nmm2: float, d_mm: float) -> float:
+def rod_ei_Nmm2(e_Nmm2: float, d_mm: float) -> float:
     """Bending stiffness E*I of a solid round rod, I = pi d^4 / 64 [N mm^2]."""
-    return e_nmm2 * math.pi * d_mm**4 / 64.0
+    return e_Nmm2 * math.pi * d_mm**4 / 64.0
 
 
-def rod_ea_n(e_nmm2: float, d_mm: float) -> float:
+def rod_ea_N(e_Nmm2: float, d_mm: float) -> float:
     """Axial stiffness E*A of a solid round rod, A = pi d^2 / 4 [N]."""
-    return e_nmm2 * math.pi * d_mm**2 / 4.0
+    return e_Nmm2 * math.pi * d_mm**2 / 4.0
 
 
-def rod_kga_n(e_nmm2: float, d_mm: float, nu: float = POISSON_RATIO,
+def rod_kga_N(e_Nmm2: float, d_mm: float, nu: float = POISSON_RATIO,
               kappa: float = SHEAR_COEFF_CIRCLE) -> float:
     """Shear stiffness kappa*G*A of a solid round rod, G = E / (2 (1 + nu)) [N]."""
-    return kappa * e_nmm2 / (2.0 * (1.0 + nu)) * math.pi * d_mm**2 / 4.0
+    return kappa * e_Nmm2 / (2.0 * (1.0 + nu)) * math.pi * d_mm**2 / 4.0
 
 
 def rotated_material(material: dict[str, Any], rotation_deg: float) -> dict[str, Any]:
@@ -56,7 +56,7 @@ def rotated_material(material: dict[str, Any], rotation_deg: float) -> dict[str,
 
 
 def tapered_core_ei(tip_core_mm: float, body_core_mm: float, taper_mm: float,
-                    e_nmm2: float = NITINOL_E_NMM2, step_mm: float = 10.0,
+                    e_Nmm2: float = NITINOL_E_NMM2, step_mm: float = 10.0,
                     table_end_mm: float = 500.0) -> tuple[tuple[float, float], ...]:
     """EI table of a core whose diameter grows linearly from the tip to ``taper_mm``, then constant.
 
@@ -68,7 +68,7 @@ def tapered_core_ei(tip_core_mm: float, body_core_mm: float, taper_mm: float,
     for i in range(n + 1):
         s = taper_mm * i / n
         d = tip_core_mm + (body_core_mm - tip_core_mm) * s / taper_mm
-        rows.append((round(s, 6), round(rod_ei_nmm2(e_nmm2, d), 2)))
+        rows.append((round(s, 6), round(rod_ei_Nmm2(e_Nmm2, d), 2)))
     if table_end_mm > taper_mm:
         rows.append((float(table_end_mm), rows[-1][1]))
     return tuple(rows)
@@ -94,8 +94,8 @@ class GuidewireProfile:
     description: str
     source: str
     diameter_mm: float
-    ea_n: float
-    kga_n: float | None
+    ea_N: float
+    kga_N: float | None
     ei_profile: tuple[tuple[float, float], ...]  # (distance_from_tip_mm, EI_Nmm2)
     rest_curvature: tuple[tuple[float, float], ...] = ()  # (distance_from_tip_mm, 1/mm)
 
@@ -103,8 +103,8 @@ class GuidewireProfile:
         """Case-dict keys: ei_profile, ea_N, kga_N, diameter_mm and rest_curvature (if any)."""
         out: dict = {
             "ei_profile": [[float(d), float(ei)] for d, ei in self.ei_profile],
-            "ea_N": float(self.ea_n),
-            "kga_N": None if self.kga_n is None else float(self.kga_n),
+            "ea_N": float(self.ea_N),
+            "kga_N": None if self.kga_N is None else float(self.kga_N),
             "diameter_mm": float(self.diameter_mm),
         }
         if self.rest_curvature:
@@ -133,8 +133,8 @@ def _wire(name: str, description: str, source: str, outer_in: float, tip_core_mm
     return GuidewireProfile(
         name=name, description=description, source=source,
         diameter_mm=round(outer_in * INCH_MM, 3),
-        ea_n=round(rod_ea_n(NITINOL_E_NMM2, body_core_mm), 1),
-        kga_n=round(rod_kga_n(NITINOL_E_NMM2, body_core_mm), 1),
+        ea_N=round(rod_ea_N(NITINOL_E_NMM2, body_core_mm), 1),
+        kga_N=round(rod_kga_N(NITINOL_E_NMM2, body_core_mm), 1),
         ei_profile=tapered_core_ei(tip_core_mm, body_core_mm, taper_mm),
         rest_curvature=angled_tip_curvature() if angled else (),
     )

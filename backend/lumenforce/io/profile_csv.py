@@ -113,8 +113,8 @@ def write_ei_profile_csv(path: StrPath, profile: BendingProfile) -> None:
     with open(path, "w", encoding="utf-8", newline="") as fh:
         w = csv.writer(fh, lineterminator="\n")
         w.writerow(EI_COLUMNS)
-        for d, m, s, n in zip(profile.distance_from_tip_mm, profile.ei_mean_nmm2,
-                              profile.ei_std_nmm2, profile.n_trials, strict=True):
+        for d, m, s, n in zip(profile.distance_from_tip_mm, profile.ei_mean_Nmm2,
+                              profile.ei_std_Nmm2, profile.n_trials, strict=True):
             w.writerow([repr(float(d)), repr(float(m)), repr(float(s)), int(n)])
 
 

@@ -3,7 +3,7 @@ and the insertion restraints (the paper's restrained force control, and a stalle
 
 A jog runs only while it is renewed: `deadman_s` (0.3 s) after the last `jog()` a watchdog
 thread stops the robot. An emergency stop latches until `reset()`. With `stop_on_limit`, a
-frame whose maximal contact force exceeds `cf_limit_n` blocks positive insertion (a running
+frame whose maximal contact force exceeds `cf_limit_N` blocks positive insertion (a running
 insertion is stopped, rotation kept) until a frame's force falls below the limit; retraction
 and rotation stay accepted. `set_monitor_block(reason)` (the monitoring watchdog: no analysed
 frame for too long) stops the robot and blocks insertion until it is lifted.
@@ -60,7 +60,7 @@ class JogState:
 class JogController:
     """Thread-safe jog front end of a `Robot` (see the module docstring)."""
 
-    def __init__(self, robot: Robot, limits: RobotLimits, cf_limit_n: float,
+    def __init__(self, robot: Robot, limits: RobotLimits, cf_limit_N: float,
                  stop_on_limit: bool, deadman_s: float = 0.3,
                  clock: Callable[[], float] = time.monotonic) -> None:
         if not (math.isfinite(deadman_s) and deadman_s > 0.0):
@@ -81,7 +81,7 @@ class JogController:
         self._last_cf: float | None = None
         self._cf_limit = 0.0
         self._stop_on_limit = True
-        self.set_safety(cf_limit_n, stop_on_limit)
+        self.set_safety(cf_limit_N, stop_on_limit)
         self.lapses = 0  # deadman expiries (for health and tests)
         self._thread = threading.Thread(target=self._watch, name="jog-deadman", daemon=True)
         self._thread.start()
@@ -165,13 +165,13 @@ class JogController:
             self.stop()
         self._monitor_block = reason
 
-    def on_cf(self, max_f_n: float, over_limit: bool = False) -> None:
+    def on_cf(self, max_f_N: float, over_limit: bool = False) -> None:
         """One analysed frame's maximal contact force (N). A finite force above the limit
         blocks insertion (stopping a running one) when stop_on_limit is set; a finite force
         at or below it releases the block. NaN (no wire, no solution) changes nothing.
         `over_limit` is the loop's verdict; the controller compares against its own limit so
         that a safety change applies at once."""
-        force = float(max_f_n)
+        force = float(max_f_N)
         if not math.isfinite(force):
             return
         with self._lock:
@@ -183,12 +183,12 @@ class JogController:
                 command = self._robot.command_velocity(0.0, self._command[1])
                 self._command = (command.insertion_mm_s, command.rotation_deg_s)
 
-    def set_safety(self, cf_limit_n: float, stop_on_limit: bool) -> None:
+    def set_safety(self, cf_limit_N: float, stop_on_limit: bool) -> None:
         """Change the CF limit (N) and whether it stops insertion."""
-        if not (math.isfinite(cf_limit_n) and cf_limit_n > 0.0):
-            raise JogValueError("cf_limit_N", f"must be > 0, got {cf_limit_n}")
+        if not (math.isfinite(cf_limit_N) and cf_limit_N > 0.0):
+            raise JogValueError("cf_limit_N", f"must be > 0, got {cf_limit_N}")
         with self._lock:
-            self._cf_limit = float(cf_limit_n)
+            self._cf_limit = float(cf_limit_N)
             self._stop_on_limit = bool(stop_on_limit)
             if not stop_on_limit:
                 self._blocked = False

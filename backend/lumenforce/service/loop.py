@@ -21,8 +21,9 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from lumenforce.io.trial_files import WITH_FORCES
+
 from ..analysis.config import TrialConfig
-from ..analysis.outputs import WITH_FORCES
 from ..analysis.pipeline import FrameAnalyzer, FrameResult, build_analyzer
 from ..core.cf_map import WallForceMap
 from ..devices.protocols import Camera, ForceSensor, Frame, RobotTelemetry
@@ -71,8 +72,8 @@ class LiveLoop:
     FrameAnalyzer; hub: where messages go; recorder: RecorderLike or None;
     robot_telemetry_fn() -> RobotTelemetry (the rotation for the analysis; None: no robot).
 
-    config: the rig config, for [live] and [safety] cf_limit_N (live and cf_limit_n, when
-    given, win); live: [live] settings (JPEG, decimation, CF map); cf_limit_n: the CF alarm
+    config: the rig config, for [live] and [safety] cf_limit_N (live and cf_limit_N, when
+    given, win); live: [live] settings (JPEG, decimation, CF map); cf_limit_N: the CF alarm
     threshold (N, default 0.3);
     on_cf(max_f_N, over_limit): called for every analysed frame with a force estimate;
     frame_unix_s(frame): when the frame was taken (default: the camera's captured_unix_s);
@@ -86,7 +87,7 @@ class LiveLoop:
                  recorder: RecorderLike | None = None,
                  robot_telemetry_fn: Callable[[], RobotTelemetry] | None = None,
                  ft_sensor: ForceSensor | None = None, *, config: RigConfig | None = None,
-                 live: LiveConfig | None = None, cf_limit_n: float | None = None,
+                 live: LiveConfig | None = None, cf_limit_N: float | None = None,
                  on_cf: Callable[[float, bool], None] | None = None,
                  frame_unix_s: Callable[[Frame], float] | None = None,
                  robot_flags: Callable[[], dict[str, Any]] | None = None,
@@ -102,9 +103,9 @@ class LiveLoop:
         self.robot_telemetry_fn = robot_telemetry_fn
         self.ft_sensor = ft_sensor
         self.live = live or (config.live if config is not None else LiveConfig())
-        if cf_limit_n is None:
-            cf_limit_n = config.safety.cf_limit_N if config is not None else 0.3
-        self.cf_limit_n = float(cf_limit_n)
+        if cf_limit_N is None:
+            cf_limit_N = config.safety.cf_limit_N if config is not None else 0.3
+        self.cf_limit_N = float(cf_limit_N)
         self.on_cf = on_cf
         self.frame_unix_s = frame_unix_s
         self.robot_flags_fn = robot_flags
@@ -163,11 +164,11 @@ class LiveLoop:
         """Stop sending rows."""
         self._recording = None
 
-    def set_cf_limit(self, cf_limit_n: float) -> None:
+    def set_cf_limit(self, cf_limit_N: float) -> None:
         """A new CF alarm threshold (N), used from the next frame."""
-        if not (math.isfinite(cf_limit_n) and cf_limit_n > 0):
-            raise ValueError(f"cf_limit_n must be a finite number > 0, got {cf_limit_n!r}")
-        self.cf_limit_n = float(cf_limit_n)
+        if not (math.isfinite(cf_limit_N) and cf_limit_N > 0):
+            raise ValueError(f"cf_limit_N must be a finite number > 0, got {cf_limit_N!r}")
+        self.cf_limit_N = float(cf_limit_N)
 
     def set_analyzer_factory(self, factory: Callable[[], FrameAnalyzer]) -> None:
         """Analyse with factory()'s analyzer from the next frame on."""
@@ -340,7 +341,7 @@ class LiveLoop:
         result = analyzer.analyze(frame.image, frame.index, frame.t_s, rotation)
         self._last_image = (frame.index, frame.image)
         ok = result.status in WITH_FORCES  # a suspect frame's force still raises the alarm
-        over = ok and math.isfinite(result.max_f_N) and result.max_f_N > self.cf_limit_n
+        over = ok and math.isfinite(result.max_f_N) and result.max_f_N > self.cf_limit_N
         centerline = None
         seg = result.segmentation
         if seg is not None and seg.centerline.found and len(seg.centerline.points_px) >= 2:
@@ -360,7 +361,7 @@ class LiveLoop:
         if ok and math.isfinite(result.max_f_N):
             self._set_alarm("cf_limit", None, over,
                             f"contact force {'above' if over else 'within'} the limit "
-                            f"{self.cf_limit_n:g} N")
+                            f"{self.cf_limit_N:g} N")
             if self.on_cf is not None:
                 try:
                     self.on_cf(float(result.max_f_N), over)

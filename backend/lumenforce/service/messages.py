@@ -16,11 +16,10 @@ from typing import Any
 import cv2
 import numpy as np
 
-from ..analysis.outputs import WITH_FORCES
-from ..analysis.telemetry import ROBOT_COLUMNS
+from lumenforce.io.trial_files import RESULTANT_COLUMNS, ROBOT_COLUMNS, WITH_FORCES
+
 from ..core.fem.profile import ArcProfile
 from ..devices.protocols import FTSample, RobotTelemetry
-from ..sim.trial import RESULTANT_COLUMNS
 from ..values import finite_or_none, plain
 
 ALARM_KINDS = ("cf_limit", "device", "connection", "monitor", "storage")
@@ -218,11 +217,11 @@ def cf_map_message(points_mm: np.ndarray, f_N: np.ndarray,
                      "f_N": num(maximum[2])})}
 
 
-def hello_message(role: str, wall_mm: Sequence[np.ndarray], cf_limit_n: float
+def hello_message(role: str, wall_mm: Sequence[np.ndarray], cf_limit_N: float
                   ) -> dict[str, Any]:
     """The first message on a connection: the client's role, the service's clock (unix s:
     with the messages' captured_unix_s the client tells their age), the vessel wall
     polylines and the CF limit."""
     return {"type": "hello", "role": role, "server_unix_s": num(time.time()),
             "wall_mm": [np.round(np.asarray(p, float), 3).tolist() for p in wall_mm],
-            "cf_limit_N": num(cf_limit_n)}
+            "cf_limit_N": num(cf_limit_N)}

@@ -166,7 +166,7 @@ class Runtime:
         camera = self.camera
         return LiveLoop(camera, _factory(self.settings, analyzer), self.hub, recorder,
                         self.robot.telemetry, self.ft_sensor, config=self.config,
-                        cf_limit_n=self._safety.cf_limit_N, on_cf=jog.on_cf,
+                        cf_limit_N=self._safety.cf_limit_N, on_cf=jog.on_cf,
                         frame_unix_s=camera.captured_unix_s,
                         robot_flags=self._robot_flags, wall_mm=twin.wall_polylines_mm(),
                         on_device_error=self._on_device_error)
@@ -491,11 +491,11 @@ class Runtime:
         return {"cf_limit_N": self._safety.cf_limit_N,
                 "stop_on_limit": self._safety.stop_on_limit}
 
-    def set_safety(self, cf_limit_n: float, stop_on_limit: bool) -> None:
+    def set_safety(self, cf_limit_N: float, stop_on_limit: bool) -> None:
         """Change the CF limit (N) for the alarm and the insertion restraint at once."""
         try:
             safety = SafetyConfig.model_validate({**self._safety.model_dump(),
-                                                  "cf_limit_N": cf_limit_n,
+                                                  "cf_limit_N": cf_limit_N,
                                                   "stop_on_limit": stop_on_limit})
         except ValidationError as exc:
             raise _section_error("safety", exc) from None

@@ -155,7 +155,7 @@ class TwinEngine:
             rot = state.rotation_deg + d_rot * scale
             try:
                 new = self.sim.step(ins, rot)
-                if not (np.all(np.isfinite(new.xy)) and np.all(np.isfinite(new.point_force_n))):
+                if not (np.all(np.isfinite(new.xy)) and np.all(np.isfinite(new.point_force_N))):
                     raise SimulationError(f"non-finite wire state at {ins:.2f} mm")
                 wire = self._wire_polyline(new)
                 fx, fy, tz = (float(v) for v in self.sim.resultant_on_phantom(new))

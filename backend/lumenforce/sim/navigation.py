@@ -70,7 +70,7 @@ class WireState:
     psi: np.ndarray
     point_s_mm: np.ndarray = field(default_factory=lambda: np.zeros(0))
     point_xy: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
-    point_force_n: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    point_force_N: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
     point_normal: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
     iterations: int = 0
 
@@ -112,9 +112,9 @@ class GuidewireSimulator:
                                math.atan2(direction[1], direction[0]))
         self._distance = distance or phantom_grid(phantom).query
         ea = material.get("ea_N")
-        self.ea_n = float(ea) if ea is not None else 4.0e4 * math.pi * (2 * self.radius_mm)**2 / 4
+        self.ea_N = float(ea) if ea is not None else 4.0e4 * math.pi * (2 * self.radius_mm)**2 / 4
         kga = material.get("kga_N")
-        self.kga_n = None if kga is None else float(kga)
+        self.kga_N = None if kga is None else float(kga)
         self.state = WireState(0.0, 0.0, np.zeros(1), np.zeros((1, 2)), np.zeros(1))
         self._ends = closed_ends(phantom)
 
@@ -126,7 +126,7 @@ class GuidewireSimulator:
         table = rotated_material(self.material, rotation_deg).get("rest_curvature")
         curvature = (ArcProfile.constant(0.0, length_mm) if not table
                      else ArcProfile.from_tip_table(np.array(table, float), length_mm))
-        return build_model(length_mm, s, ei, curvature, self.ea_n, self.kga_n)
+        return build_model(length_mm, s, ei, curvature, self.ea_N, self.kga_N)
 
     def _wall(self, local_xy: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Signed distance of the wire's surface (> 0: penetrating), outward normals and the
@@ -352,9 +352,9 @@ class GuidewireSimulator:
     def resultant_on_phantom(self, state: WireState | None = None) -> np.ndarray:
         """(fx, fy, tz) of the wire on the phantom (N, N*mm about the phantom origin)."""
         st = state or self.state
-        if not len(st.point_force_n):
+        if not len(st.point_force_N):
             return np.zeros(3)
-        forces = -np.array([self.frame.vector_to_world(*f) for f in st.point_force_n])
+        forces = -np.array([self.frame.vector_to_world(*f) for f in st.point_force_N])
         points = np.array([self.frame.point_to_world(*p) for p in st.point_xy])
         torque = float(np.sum(points[:, 0] * forces[:, 1] - points[:, 1] * forces[:, 0]))
         return np.array([forces[:, 0].sum(), forces[:, 1].sum(), torque])

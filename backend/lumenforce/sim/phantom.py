@@ -4,7 +4,7 @@ navigation simulator and the renderer use (walls, mask, outline, signed distance
 
 The outline is exact up to the 0.5 mm centerline sampling: each vessel's offset walls and end
 caps, minus the parts strictly inside another vessel, with the cut points refined by bisection.
-The named phantoms live in `phantom_library` (`get_phantom`, `PHANTOMS`, re-exported here).
+The named phantoms live in `phantom_library` (`get_phantom`, `PHANTOMS`), which builds on this
 """
 
 from __future__ import annotations
@@ -345,10 +345,3 @@ def lumen_mask(phantom: Phantom, mm_per_px: float, size_px: tuple[int, int] = (1
     mask[rows, cols] = np.where(inside_lumen(phantom, centres), 255, 0).astype(np.uint8)
     return mask
 
-
-def __getattr__(name: str):
-    if name in ("PHANTOMS", "get_phantom"):
-        from . import phantom_library
-
-        return getattr(phantom_library, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

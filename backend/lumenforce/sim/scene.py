@@ -12,8 +12,8 @@ from typing import Any
 
 import numpy as np
 
-from ..bench.scenes import SEPARATED_SPECS, normal_load_scene
 from ..core.fem.frame import BaseFrame
+from .load_scenes import SEPARATED_SPECS, normal_load_scene
 
 
 @dataclass(frozen=True)
@@ -99,7 +99,7 @@ def image_scene(
             if sd == side:
                 gap = np.minimum(gap, clearance_mm * (1 - np.exp(-((s_axis - s_c) / bump_mm)**2)))
         walls.append(axis_px + side * normals * ((radius_mm + gap) / mm_per_px)[:, None])
-    for s_c, p, f in zip(scene.s_mm, scene.contact_xy_mm, scene.forces_n, strict=True):
+    for s_c, p, f in zip(scene.s_mm, scene.contact_xy_mm, scene.forces_N, strict=True):
         x, y = frame.point_to_world(*p)
         fx, fy = frame.vector_to_world(*f)
         truth.append([s_c, x, y, fx, fy])

@@ -11,21 +11,24 @@ from typing import Any
 import cv2
 import numpy as np
 
-from ..analysis.config import trial_toml
-from ..analysis.outputs import CONTACT_COLUMNS, CsvLog
-from ..analysis.telemetry import ROBOT_COLUMNS
 from ..core.profiles import get_profile
 from ..core.tracking import ContactTracker
 from ..devices.sim_ft import SimulatedForceSensor
 from ..errors import LumenForceError
+from ..io.trial_files import (
+    CONTACT_COLUMNS,
+    RESULTANT_COLUMNS,
+    ROBOT_COLUMNS,
+    CsvLog,
+    trial_toml,
+)
 from ..io.video_writer import VideoWriter
 from .camera_view import PhantomCamera
 from .navigation import GuidewireSimulator, NavigationSettings, WireState
-from .phantom import get_phantom
+from .phantom_library import get_phantom
 from .scenarios import get_scenario, run_scenario
 from .truth import TWIN_CONTACT_DISTANCE_PX, truth_contacts
 
-RESULTANT_COLUMNS = ("t_s", "fx_N", "fy_N", "fz_N", "tx_Nmm", "ty_Nmm", "tz_Nmm")
 BASE_OFFSET_MM = 6.0  # the analysis window starts this far beyond the access point
 
 

@@ -27,11 +27,11 @@ def truth_contacts(sim: GuidewireSimulator, state: WireState | None = None,
     wall's total force on the wire there) and fn_N, ft_N (along the mean wall normal pointing
     into the lumen, and along the wall tangent: the normal rotated by +90 degrees)."""
     st = state or sim.state
-    if not len(st.point_force_n):
+    if not len(st.point_force_N):
         return []
     order = np.argsort(st.point_s_mm)
     s = st.point_s_mm[order]
-    force = st.point_force_n[order]
+    force = st.point_force_N[order]
     xy = st.point_xy[order]
     normal = st.point_normal[order]
     magnitude = np.hypot(*force.T)

@@ -1,8 +1,8 @@
 """Realistic guidewire cases shared by the FEM tests (built-in stiff 0.035" profile)."""
 
 from lumenforce.bench.convergence import random_loads
-from lumenforce.bench.scenes import vessel_scene
 from lumenforce.core.profiles import get_profile
+from lumenforce.sim.load_scenes import vessel_scene
 
 MATERIAL = {"length_mm": 250.0, **get_profile("zipwire-stiff-035").case_fields()}
 

@@ -46,7 +46,7 @@ PINNED = pinned_references()
 
 
 @pytest.mark.parametrize("reference", CONTACTS + PINNED,
-                         ids=lambda r: f"{r.kind}-{len(r.forces_n)}")
+                         ids=lambda r: f"{r.kind}-{len(r.forces_N)}")
 def test_default_mesh_is_within_half_a_percent_of_the_continuum(reference):
     assert relative_errors(reference, None).max() < 5e-3
 
@@ -56,7 +56,7 @@ def test_contacts_with_a_wrong_arc_length_guess_still_match_the_continuum():
         case = {**reference.case, "contacts": [
             {**c, "s_mm": c["s_mm"] + 1.5} for c in reference.case["contacts"]]}
         got = np.array([[f["fx_N"], f["fy_N"]] for f in solve_case(case)["contact_forces"]])
-        err = np.hypot(*(got - reference.forces_n).T) / np.hypot(*reference.forces_n.T)
+        err = np.hypot(*(got - reference.forces_N).T) / np.hypot(*reference.forces_N.T)
         assert err.max() < 5e-3
 
 

@@ -59,8 +59,8 @@ def test_forces_are_the_gradient_of_the_strain_energy(kga):
         for j in range(6):
             step = np.zeros_like(dofs)
             step[3 * e + j] = h
-            up = _forces(model, dofs + step).energy_nmm[e]
-            down = _forces(model, dofs - step).energy_nmm[e]
+            up = _forces(model, dofs + step).energy_Nmm[e]
+            down = _forces(model, dofs - step).energy_Nmm[e]
             assert (up - down) / (2 * h) == pytest.approx(force[e, j], abs=1e-6 * np.abs(
                 force[e]).max())
 
@@ -72,7 +72,7 @@ def test_rigid_motion_of_the_rest_shape_is_stress_free(angle):
     xy = model.rest_xy_mm @ rot.T + np.array([3.0, -7.0])
     state = element_state(model, xy, model.rest_angle_rad + angle)
     assert np.abs(state.force).max() < 1e-9
-    assert np.abs(state.energy_nmm).max() < 1e-18
+    assert np.abs(state.energy_Nmm).max() < 1e-18
 
 
 def test_rigid_modes_are_in_the_tangent_null_space():
@@ -96,7 +96,7 @@ def test_forces_rotate_with_a_rotated_deformed_state():
     for a in (0, 3):
         assert np.allclose(turned.force[:, a:a + 2], base.force[:, a:a + 2] @ rot.T, atol=1e-10)
     assert np.allclose(turned.force[:, [2, 5]], base.force[:, [2, 5]], atol=1e-10)
-    assert np.allclose(turned.energy_nmm, base.energy_nmm)
+    assert np.allclose(turned.energy_Nmm, base.energy_Nmm)
 
 
 def test_linear_timoshenko_stiffness_of_a_single_element():

@@ -19,7 +19,7 @@ def robot() -> SimulatedRobot:
 
 @pytest.fixture
 def jog(robot: SimulatedRobot):
-    controller = JogController(robot, LIMITS, cf_limit_n=0.3, stop_on_limit=True)
+    controller = JogController(robot, LIMITS, cf_limit_N=0.3, stop_on_limit=True)
     yield controller
     controller.close()
 
@@ -69,7 +69,7 @@ def clock() -> FakeClock:
 
 @pytest.fixture
 def timed_jog(robot: SimulatedRobot, clock: FakeClock):
-    controller = JogController(robot, LIMITS, cf_limit_n=0.3, stop_on_limit=True,
+    controller = JogController(robot, LIMITS, cf_limit_N=0.3, stop_on_limit=True,
                                clock=clock)
     yield controller
     controller.close()

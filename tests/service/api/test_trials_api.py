@@ -10,10 +10,13 @@ from datetime import datetime
 import numpy as np
 import pytest
 
-from lumenforce.analysis.outputs import CONTACT_COLUMNS, FRAME_COLUMNS
-from lumenforce.analysis.telemetry import ROBOT_COLUMNS
+from lumenforce.io.trial_files import (
+    CONTACT_COLUMNS,
+    FRAME_COLUMNS,
+    RESULTANT_COLUMNS,
+    ROBOT_COLUMNS,
+)
 from lumenforce.service.auth import Role
-from lumenforce.sim.trial import RESULTANT_COLUMNS
 
 OP, RES = Role.operator, Role.researcher
 

@@ -88,7 +88,7 @@ async def test_the_loop_publishes_records_and_raises_the_cf_alarm(twin):
     hub, recorder, calls = Hub(), FakeRecorder(), []
     loop = LiveLoop(twin.camera, analyzer_factory(twin.trial_config(), twin.roadmap), hub,
                     recorder, twin.robot.telemetry, twin.ft_sensor, config=twin.config,
-                    cf_limit_n=1e-4, on_cf=lambda f, over: calls.append((f, over)),
+                    cf_limit_N=1e-4, on_cf=lambda f, over: calls.append((f, over)),
                     frame_unix_s=twin.camera.captured_unix_s, wall_mm=twin.wall_polylines_mm())
     twin.start()
     loop.start()

@@ -28,7 +28,7 @@ class Clock:
 @pytest.fixture
 def parts():
     robot = SimulatedRobot(LIMITS, insertion_mm=100.0)
-    jog = JogController(robot, LIMITS, cf_limit_n=0.3, stop_on_limit=True)
+    jog = JogController(robot, LIMITS, cf_limit_N=0.3, stop_on_limit=True)
     clock = Clock()
     state = {"last": None, "stage": "waiting for a camera frame for 0.0 s"}
     alarms: list[tuple[bool, str]] = []

@@ -10,10 +10,13 @@ import math
 import pytest
 from sqlalchemy import Engine
 
-from lumenforce.analysis.outputs import CONTACT_COLUMNS, FRAME_COLUMNS
-from lumenforce.analysis.telemetry import ROBOT_COLUMNS
+from lumenforce.io.trial_files import (
+    CONTACT_COLUMNS,
+    FRAME_COLUMNS,
+    RESULTANT_COLUMNS,
+    ROBOT_COLUMNS,
+)
 from lumenforce.service.storage import Recorder, TrialStore, TrialValueError
-from lumenforce.sim.trial import RESULTANT_COLUMNS
 
 
 def _parse(lines: list[str]) -> tuple[list[str], list[dict[str, str]]]:

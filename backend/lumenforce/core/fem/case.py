@@ -32,8 +32,8 @@ class BeamCase:
     length_mm: float
     elements: int
     ei_profile: np.ndarray
-    ea_n: float
-    kga_n: float | None
+    ea_N: float
+    kga_N: float | None
     diameter_mm: float
     rest_curvature: np.ndarray | None
     loads: np.ndarray
@@ -219,8 +219,8 @@ def parse_case(case: Any) -> BeamCase:
         elements=int(elements),
         ei_profile=_table(case["ei_profile"], "ei_profile", positive_values=True,
                           bound=limits.EI_NMM2),
-        ea_n=ea,
-        kga_n=kga,
+        ea_N=ea,
+        kga_N=kga,
         diameter_mm=diameter,
         rest_curvature=rest_table,
         loads=_points(case.get("loads"), "loads", ("s_mm", "fx_N", "fy_N"), length),

@@ -29,10 +29,10 @@ class ElementState:
     intermediates that `element_tangent` needs (so a converged state costs no tangent)."""
 
     force: np.ndarray
-    axial_n: np.ndarray
-    moment_nmm: np.ndarray  # (e, 2): bending moment at the start and end node (m = EI kappa sign)
+    axial_N: np.ndarray
+    moment_Nmm: np.ndarray  # (e, 2): bending moment at the start and end node (m = EI kappa sign)
     chord_mm: np.ndarray
-    energy_nmm: np.ndarray
+    energy_Nmm: np.ndarray
     _cos: np.ndarray
     _sin: np.ndarray
     _local: tuple[np.ndarray, ...]  # one_q, q1, q2, k11, k12, k22, p_l, p_t, arc_rest
@@ -53,7 +53,7 @@ def element_state(model: BeamModel, xy: np.ndarray, psi: np.ndarray) -> ElementS
     q = bowing(t1, t2)
     arc_rest = model.arc_rest_mm
     strain = chord * (1.0 + q) / arc_rest - 1.0
-    axial = model.ea_n * strain
+    axial = model.ea_N * strain
     q1 = (4 * t1 - t2) / 30.0
     q2 = (4 * t2 - t1) / 30.0
 
@@ -78,7 +78,7 @@ def element_state(model: BeamModel, xy: np.ndarray, psi: np.ndarray) -> ElementS
     force[:, 4] = -force[:, 1]
     force[:, 5] = p_2
 
-    energy = 0.5 * model.ea_n * arc_rest * strain**2 + 0.5 * (dt1 * m1 + dt2 * m2)
+    energy = 0.5 * model.ea_N * arc_rest * strain**2 + 0.5 * (dt1 * m1 + dt2 * m2)
     moments = np.empty((len(chord), 2))
     moments[:, 0] = -m1
     moments[:, 1] = m2
@@ -88,10 +88,10 @@ def element_state(model: BeamModel, xy: np.ndarray, psi: np.ndarray) -> ElementS
 
 def element_tangent(model: BeamModel, st: ElementState) -> np.ndarray:
     """Consistent tangent stiffness (e, 6, 6) of every element at the state `st`."""
-    c, s, chord, axial = st._cos, st._sin, st.chord_mm, st.axial_n
+    c, s, chord, axial = st._cos, st._sin, st.chord_mm, st.axial_N
     one_q, q1, q2, k11, k_off, k22, p_l, p_t, arc_rest = st._local
     n_el = len(chord)
-    stiff_axial = model.ea_n / arc_rest
+    stiff_axial = model.ea_N / arc_rest
     dmat = np.zeros((n_el, 4, 4))
     dmat[:, 0, 0] = stiff_axial * one_q**2
     dmat[:, 0, 1] = dmat[:, 1, 0] = stiff_axial * one_q * chord * q1 + axial * q1

@@ -32,8 +32,8 @@ class BeamModel:
     beta0_rad: np.ndarray
     theta0_rad: np.ndarray  # (e, 2) rest end rotations relative to the chord
     arc_rest_mm: np.ndarray  # rest chord times the bowing factor: zero axial strain
-    ea_n: np.ndarray
-    ei_nmm2: np.ndarray  # per element, an equivalent uniform EI (for reporting)
+    ea_N: np.ndarray
+    ei_Nmm2: np.ndarray  # per element, an equivalent uniform EI (for reporting)
     bending_stiffness: np.ndarray  # (e, 3) [k11, k12, k22]: end moments from end rotations
     curvature: ArcProfile
 
@@ -88,8 +88,8 @@ def build_model(
     s_nodes_mm: np.ndarray,
     ei: ArcProfile,
     curvature: ArcProfile,
-    ea_n: float,
-    kga_n: float | None,
+    ea_N: float,
+    kga_N: float | None,
 ) -> BeamModel:
     """Rest geometry from the intrinsic curvature and element properties from the profiles."""
     s = np.asarray(s_nodes_mm, dtype=float)
@@ -117,8 +117,8 @@ def build_model(
     flex = bending_flexibility(ei, s1, s2)
     # EI of a uniform element with the same antisymmetric-bending compliance
     ei_e = arc0 / (3.0 * (flex[:, 0] + 2.0 * flex[:, 1] + flex[:, 2]))
-    if kga_n is not None:  # shear: both end rotations gain V / kGA, V = (M1 + M2) / h
-        flex += (1.0 / (kga_n * arc0))[:, None]
+    if kga_N is not None:  # shear: both end rotations gain V / kGA, V = (M1 + M2) / h
+        flex += (1.0 / (kga_N * arc0))[:, None]
     det = flex[:, 0] * flex[:, 2] - flex[:, 1] ** 2
     stiffness = np.column_stack([flex[:, 2] / det, -flex[:, 1] / det, flex[:, 0] / det])
     return BeamModel(
@@ -131,8 +131,8 @@ def build_model(
         beta0_rad=beta0,
         theta0_rad=theta0,
         arc_rest_mm=chord0 * (1.0 + bowing(theta0[:, 0], theta0[:, 1])),
-        ea_n=np.full_like(arc0, ea_n),
-        ei_nmm2=ei_e,
+        ea_N=np.full_like(arc0, ea_N),
+        ei_Nmm2=ei_e,
         bending_stiffness=stiffness,
         curvature=curvature,
     )

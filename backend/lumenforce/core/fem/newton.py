@@ -107,7 +107,7 @@ class NewtonSolver:
         self._pin_slots = np.searchsorted(self.fixed, pinned_dofs)
         # round-off floor of the internal forces: strains are differences of O(L) coordinates
         model = problem.model
-        self.force_floor = 16 * np.finfo(float).eps * float(model.ea_n.max()) * max(
+        self.force_floor = 16 * np.finfo(float).eps * float(model.ea_N.max()) * max(
             1.0, model.length_mm / float(model.arc0_mm.min()))
         self.history: list[float] = []
         self.iterations = 0

@@ -29,7 +29,7 @@ def model_for(case: BeamCase, contact_s_mm: np.ndarray | None = None) -> BeamMod
     ei = ArcProfile.from_tip_table(case.ei_profile, case.length_mm)
     curvature = (ArcProfile.constant(0.0, case.length_mm) if case.rest_curvature is None
                  else ArcProfile.from_tip_table(case.rest_curvature, case.length_mm))
-    return build_model(case.length_mm, s_nodes, ei, curvature, case.ea_n, case.kga_n)
+    return build_model(case.length_mm, s_nodes, ei, curvature, case.ea_N, case.kga_N)
 
 
 def problem_for(case: BeamCase, model: BeamModel) -> Problem:
@@ -125,7 +125,7 @@ MAX_AXIAL_STRAIN = 0.05  # beyond the elastic range of nitinol: the data, not th
 def _check_strain(model: BeamModel, solution: Solution) -> None:
     """An equilibrium that stretches the wire by percents is not a small-strain elastic one:
     the measured points are farther apart (or closer) than the wire's length allows."""
-    strain = solution.elements.axial_n / model.ea_n
+    strain = solution.elements.axial_N / model.ea_N
     worst = int(np.argmax(np.abs(strain)))
     if abs(strain[worst]) > MAX_AXIAL_STRAIN:
         s_mid = 0.5 * (model.s_mm[worst] + model.s_mm[worst + 1])
@@ -147,9 +147,9 @@ def result_dict(case: BeamCase, model: BeamModel, sol: Solution, seconds: float
     contact_forces = _contact_forces(case, sol)
     el = sol.elements
     s1, s2 = model.s_mm[:-1], model.s_mm[1:]
-    m_start, m_end = el.moment_nmm[:, 0], el.moment_nmm[:, 1]
+    m_start, m_end = el.moment_Nmm[:, 0], el.moment_Nmm[:, 1]
     shear = (m_start - m_end) / el.chord_mm
-    internal = np.column_stack([0.5 * (s1 + s2), el.axial_n, shear, 0.5 * (m_start + m_end)])
+    internal = np.column_stack([0.5 * (s1 + s2), el.axial_N, shear, 0.5 * (m_start + m_end)])
     node_moment = np.zeros(model.n_nodes)
     np.maximum.at(node_moment, np.arange(model.n_elements), np.abs(m_start))
     np.maximum.at(node_moment, np.arange(1, model.n_nodes), np.abs(m_end))
@@ -166,7 +166,7 @@ def result_dict(case: BeamCase, model: BeamModel, sol: Solution, seconds: float
         "internal": internal.tolist(),
         "max_stress_MPa": stress,
         "max_stress_s_mm": float(model.s_mm[j_max]),
-        "strain_energy_Nmm": float(el.energy_nmm.sum()),
+        "strain_energy_Nmm": float(el.energy_Nmm.sum()),
         "iterations": int(sol.iterations),
         "converged": True,
         "seconds": seconds,

@@ -14,9 +14,13 @@ from typing import Any
 
 from sqlalchemy import Engine, Table, select, tuple_
 
-from lumenforce.analysis.outputs import CONTACT_COLUMNS, FRAME_COLUMNS, format_cell
-from lumenforce.analysis.telemetry import ROBOT_COLUMNS
-from lumenforce.sim.trial import RESULTANT_COLUMNS
+from lumenforce.io.trial_files import (
+    CONTACT_COLUMNS,
+    FRAME_COLUMNS,
+    RESULTANT_COLUMNS,
+    ROBOT_COLUMNS,
+    format_cell,
+)
 
 from .models import Base, ContactRecord, FrameRecord, ResultantRecord, RobotRecord
 

@@ -21,7 +21,7 @@ def _floats(values: Sequence[float | None] | np.ndarray) -> np.ndarray:
     return np.array([np.nan if v is None else v for v in values], dtype=float).reshape(-1)
 
 
-def frame_metrics(t_s: Sequence[float], max_f_n: Sequence[float | None],
+def frame_metrics(t_s: Sequence[float], max_f_N: Sequence[float | None],
                   length_mm: Sequence[float | None], deflection_mm: Sequence[float | None],
                   shape_rmse_mm: Sequence[float | None],
                   shape_maxe_mm: Sequence[float | None], status: Sequence[str] | None = None
@@ -35,15 +35,15 @@ def frame_metrics(t_s: Sequence[float], max_f_n: Sequence[float | None],
     dt = np.diff(np.sort(t))
     dt = dt[dt > 0]
     fps = 1.0 / float(np.median(dt)) if dt.size else None
-    out = summarize(t.tolist(), max_f_n, length_mm, deflection_mm, shape_rmse_mm, shape_maxe_mm,
+    out = summarize(t.tolist(), max_f_N, length_mm, deflection_mm, shape_rmse_mm, shape_maxe_mm,
                     fps if fps is not None else 1.0, status)
     if fps is None:
         out["fps"], out["duration_s"] = None, 0.0
     return out
 
 
-def resultant_metrics(t_s: Sequence[float], fx_n: Sequence[float | None],
-                      fy_n: Sequence[float | None], fz_n: Sequence[float | None]
+def resultant_metrics(t_s: Sequence[float], fx_N: Sequence[float | None],
+                      fy_N: Sequence[float | None], fz_N: Sequence[float | None]
                       ) -> dict[str, float | int | None]:
     """Max, mean and time integral of |F| = sqrt(fx^2 + fy^2 + fz^2) of the F/T samples.
 
@@ -52,7 +52,7 @@ def resultant_metrics(t_s: Sequence[float], fx_n: Sequence[float | None],
     when there is one sample; None without samples.
     """
     t = _floats(t_s)
-    f = np.sqrt(_floats(fx_n) ** 2 + _floats(fy_n) ** 2 + _floats(fz_n) ** 2)
+    f = np.sqrt(_floats(fx_N) ** 2 + _floats(fy_N) ** 2 + _floats(fz_N) ** 2)
     ok = np.isfinite(f) & np.isfinite(t)
     t, f = t[ok], f[ok]
     order = np.argsort(t, kind="stable")
@@ -69,9 +69,9 @@ def resultant_metrics(t_s: Sequence[float], fx_n: Sequence[float | None],
     return out
 
 
-def consistency_metrics(frame_t_s: Sequence[float], sum_fx_n: Sequence[float | None],
-                        sum_fy_n: Sequence[float | None], resultant_t_s: Sequence[float],
-                        fx_n: Sequence[float | None], fy_n: Sequence[float | None]
+def consistency_metrics(frame_t_s: Sequence[float], sum_fx_N: Sequence[float | None],
+                        sum_fy_N: Sequence[float | None], resultant_t_s: Sequence[float],
+                        fx_N: Sequence[float | None], fy_N: Sequence[float | None]
                         ) -> dict[str, float | int | None]:
     """Estimated contact-force sum on the phantom against the measured F/T resultant.
 
@@ -80,8 +80,8 @@ def consistency_metrics(frame_t_s: Sequence[float], sum_fx_n: Sequence[float | N
     difference |(sum_fx - fx, sum_fy - fy)| [N] taken; returns its mean and max over those
     frames and their number (None/0 when no frame qualifies).
     """
-    tf, sx, sy = _floats(frame_t_s), _floats(sum_fx_n), _floats(sum_fy_n)
-    tr, rx, ry = _floats(resultant_t_s), _floats(fx_n), _floats(fy_n)
+    tf, sx, sy = _floats(frame_t_s), _floats(sum_fx_N), _floats(sum_fy_N)
+    tr, rx, ry = _floats(resultant_t_s), _floats(fx_N), _floats(fy_N)
     good = np.isfinite(tr) & np.isfinite(rx) & np.isfinite(ry)
     tr, rx, ry = tr[good], rx[good], ry[good]
     order = np.argsort(tr, kind="stable")

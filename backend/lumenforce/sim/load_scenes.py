@@ -23,7 +23,7 @@ class Scene:
 
     material: dict[str, Any]
     s_mm: np.ndarray
-    forces_n: np.ndarray
+    forces_N: np.ndarray
     contact_xy_mm: np.ndarray
     normals: np.ndarray
     shape: np.ndarray
