@@ -238,8 +238,8 @@ def doctor(config: ConfigOption = None) -> None:
 
     Servo models and firmware, error status, DAQ driver and device, camera resolution and
     rate; exit 1 if any is not usable."""
-    from .devices.doctor import run_doctor
     from .service.config import load_rig_config
+    from .service.doctor import run_doctor
 
     status = run_doctor(load_rig_config(config), typer.echo)
     raise typer.Exit(status)

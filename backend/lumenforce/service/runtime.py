@@ -34,7 +34,6 @@ from lumenforce.analysis.config import (
 )
 from lumenforce.analysis.pipeline import FrameAnalyzer, build_analyzer
 from lumenforce.analysis.video import read_image_gray
-from lumenforce.devices.factory import RigDevices, build_devices
 from lumenforce.devices.protocols import Camera, DeviceError, DeviceStatus, ForceSensor, Robot
 from lumenforce.errors import LumenForceError
 from lumenforce.io.profile_csv import CsvFormatError, read_ei_profile_csv
@@ -45,6 +44,7 @@ from lumenforce.service.instance_lock import DataDirLock
 from lumenforce.service.jog import JogController
 from lumenforce.service.loop import LiveLoop
 from lumenforce.service.messages import hello_message
+from lumenforce.service.rig_devices import RigDevices, build_devices
 from lumenforce.service.storage.db import open_database
 from lumenforce.service.storage.errors import StorageError, UploadStorageError
 from lumenforce.service.storage.recorder import Recorder

@@ -1,4 +1,4 @@
-"""The one device factory: (camera, robot, ft_sensor) of a RigConfig by driver name.
+"""The service's device factory: (camera, robot, ft_sensor) of a RigConfig by driver name.
 
 "simulated" -> the DigitalTwin's device; camera "opencv" -> OpencvCamera; robot "dynamixel" ->
 DynamixelRobot (imported lazily); ft_sensor "nidaqmx" -> NidaqForceSensor with the ATI .cal.

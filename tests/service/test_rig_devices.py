@@ -7,11 +7,11 @@ import time
 import numpy as np
 import pytest
 
-from lumenforce.devices.factory import build_devices
 from lumenforce.devices.nidaq_ft import NidaqForceSensor, UnavailableForceSensor
 from lumenforce.devices.opencv_camera import OpencvCamera
 from lumenforce.devices.protocols import DeviceError, DeviceStatus, RobotLimits, RobotTelemetry
 from lumenforce.service.config import rig_config_from_dict
+from lumenforce.service.rig_devices import build_devices
 from lumenforce.service.runtime import Runtime, RuntimeSetupError
 from lumenforce.service.twin import DigitalTwin
 from tests.devices.test_ati_cal import cal_xml

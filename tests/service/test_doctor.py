@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-from lumenforce.devices.doctor import run_doctor
 from lumenforce.devices.dxl_emulator import DxlEmulator
 from lumenforce.service.config import rig_config_from_dict
+from lumenforce.service.doctor import run_doctor
 from tests.devices.test_ati_cal import cal_xml
 from tests.devices.test_opencv_camera import write_video
 
