@@ -150,3 +150,17 @@ def test_a_too_large_kernel_in_trial_toml_is_refused_before_any_work(tmp_path):
                            "--out", str(tmp_path / "out")],
                           capture_output=True, text=True, timeout=60)
     assert "segmentation.blur_ksize: must be odd and in [1, 31] px, got 2001" in _one_line(proc)
+
+
+def test_an_unreachable_database_is_one_line_naming_it(tmp_path):
+    """PostgreSQL refusing the connection: the driver's message spans two lines and SQLAlchemy
+    appends a link; the service says it on one line, with the URL."""
+    with socket.socket() as probe:  # a port nothing listens on
+        probe.bind(("127.0.0.1", 0))
+        dead_port = probe.getsockname()[1]
+    rig = _rig(tmp_path, tmp_path / "data", free_port())
+    url = f"postgresql://nobody@127.0.0.1:{dead_port}/none"
+    rig.write_text(rig.read_text().replace("[server]\n", f'[server]\ndatabase_url = "{url}"\n'))
+    line = _one_line(_serve(rig))
+    assert f"127.0.0.1:{dead_port}" in line and "upgrade to head failed" in line, line
+    assert "sqlalche.me" not in line

@@ -103,6 +103,13 @@ def _engine_of(target: str | URL | Engine) -> tuple[Engine, bool]:
     return make_engine(target), True
 
 
+def _cause(exc: BaseException) -> str:
+    """The driver's own message of a database error on one line (startup failures are one
+    line on stderr): SQLAlchemy's wrapper and its "Background on this error" link dropped."""
+    cause = getattr(exc, "orig", None) or exc
+    return " ".join(str(cause).split()) or type(cause).__name__
+
+
 def _run(target: str | URL | Engine, action: str, revision: str) -> str | None:
     cfg = _alembic_config()
     engine, owned = _engine_of(target)
@@ -116,7 +123,7 @@ def _run(target: str | URL | Engine, action: str, revision: str) -> str | None:
             return MigrationContext.configure(connection).get_current_revision()
     except (SQLAlchemyError, sqlite3.Error) as exc:
         raise StorageError(f"database {engine.url!r}: {action} to {revision} failed "
-                           f"({exc})") from None
+                           f"({_cause(exc)})") from None
     except CommandError as exc:
         raise StorageError(f"database {engine.url!r}: cannot {action} to {revision!r} "
                            f"({exc})") from None
@@ -142,7 +149,8 @@ def current_revision(url: str | URL | Engine) -> str | None:
         with engine.connect() as connection:
             return MigrationContext.configure(connection).get_current_revision()
     except SQLAlchemyError as exc:
-        raise StorageError(f"database {engine.url!r}: cannot read its revision ({exc})") from None
+        raise StorageError(f"database {engine.url!r}: cannot read its revision "
+                           f"({_cause(exc)})") from None
     finally:
         if owned:
             engine.dispose()
@@ -165,8 +173,7 @@ def check_integrity(engine: Engine) -> None:
             problems = [str(row[0]) for row in connection.exec_driver_sql(
                 "PRAGMA quick_check").fetchall()]
     except (SQLAlchemyError, sqlite3.Error) as exc:
-        cause = getattr(exc, "orig", None) or exc
-        raise StorageError(f"database {where}: cannot be read ({cause}); move it away to "
+        raise StorageError(f"database {where}: cannot be read ({_cause(exc)}); move it away to "
                            "start with an empty one, or restore a backup") from None
     if problems != ["ok"]:
         raise StorageError(f"database {where} is damaged (PRAGMA quick_check: "
