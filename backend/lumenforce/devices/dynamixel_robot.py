@@ -72,8 +72,6 @@ class DynamixelSettings:
         return cls(**kwargs)
 
 
-
-
 class _Bus:
     """The PortHandler and PacketHandler; every call happens with the robot's bus lock held."""
 
@@ -392,6 +390,9 @@ class DynamixelRobot:
         return self._limits.insertion_min_mm + u.ticks_to_insertion_mm(
             self._odo[0].ticks, self.settings.wheel_diameter_mm)
 
+    def _rotation_deg(self) -> float:
+        return u.ticks_to_rotation_deg(self._odo[1].ticks, self.settings.gantry_ratio)
+
     def _fault(self) -> str | None:
         return self._hw_fault or self._port_fault or self._comm_fault or self._estop
 
@@ -406,9 +407,9 @@ class DynamixelRobot:
         ins, reasons = clamp_axis("insertion", "mm", ins, lim.max_insertion_mm_s,
                                   self._insertion_mm(), lim.insertion_min_mm,
                                   lim.insertion_max_mm)
-        rotation_deg = u.ticks_to_rotation_deg(self._odo[1].ticks, s.gantry_ratio)
         rot, rot_reasons = clamp_axis("rotation", "deg", rot, lim.max_rotation_deg_s,
-                                      rotation_deg, lim.rotation_min_deg, lim.rotation_max_deg)
+                                      self._rotation_deg(), lim.rotation_min_deg,
+                                      lim.rotation_max_deg)
         reasons += rot_reasons
         raw_lim = self._raw_limits()
         raw = [u.round_raw(u.insertion_mm_s_to_raw(ins, s.wheel_diameter_mm)),
@@ -480,7 +481,7 @@ class DynamixelRobot:
         state, message = self._state()
         return RobotTelemetry(
             t_s=self._t_s, insertion_mm=self._insertion_mm(),
-            rotation_deg=u.ticks_to_rotation_deg(self._odo[1].ticks, s.gantry_ratio),
+            rotation_deg=self._rotation_deg(),
             insertion_mm_s=u.raw_to_insertion_mm_s(self._present_vel[0], s.wheel_diameter_mm),
             rotation_deg_s=u.raw_to_rotation_deg_s(self._present_vel[1], s.gantry_ratio),
             state=state, message=message)
