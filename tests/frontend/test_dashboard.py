@@ -463,6 +463,10 @@ def test_frames_that_stop_coming_are_shown_as_not_live(dashboard, service, artif
     page.wait_for_function("() => document.body.classList.contains('stale')", timeout=10_000)
     banner = by_id(page, "connection-banner")
     banner.wait_for(state="visible", timeout=10_000)
+    # the banner is redrawn on its own tick: it may first show another line (a loaded machine
+    # raises the monitoring alarm too), so wait for the NOT LIVE line itself
+    page.wait_for_function("() => document.getElementById('connection-banner')"
+                           ".innerText.includes('NOT LIVE')", timeout=10_000)
     assert "NOT LIVE" in banner.inner_text(), banner.inner_text()
     assert number_in(age.inner_text()) > 1000, age.inner_text()
     assert page.evaluate("window.lumenforce.connected") is True  # stale, not disconnected
