@@ -31,14 +31,19 @@ export class LiveView {
   }
 
   setHello(hello) {
-    const lines = hello.wall_mm || [];
+    this.setWalls(hello.wall_mm);
+    this.limit = hello.cf_limit_N;
+  }
+
+  /** The vessel walls: polylines [[x, y], ...] in mm (hello, or a recaptured roadmap). */
+  setWalls(wallMm) {
+    const lines = wallMm || [];
     const path = new Path2D();
     for (const line of lines) {
       line.forEach(([x, y], i) => (i ? path.lineTo(x, y) : path.moveTo(x, y)));
     }
     this.walls = lines.length ? path : null;
     this.wallBox = bounds(lines);
-    this.limit = hello.cf_limit_N;
     this.dirty = true;
   }
 

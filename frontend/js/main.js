@@ -122,6 +122,21 @@ function start(token) {
 
   $("signout").addEventListener("click", () => signOut());
   $("live-fit").addEventListener("click", () => live.fit());
+  const capture = $("roadmap-capture");
+  capture.addEventListener("click", async () => {
+    if (!window.confirm("Take the live camera's next frame as the roadmap (the empty vessel)? Retract the wire out of view first.")) return;
+    capture.disabled = true;
+    try {
+      const r = await api.post("/api/config/roadmap", undefined, { timeoutMs: 10000 });
+      toast(r.wire_px > 0
+        ? `Roadmap captured (${r.width_px}×${r.height_px} px), but it shows a wire (${r.wire_px} px): walls it covers are not seen`
+        : `Roadmap captured (${r.width_px}×${r.height_px} px, from the ${r.source})`, r.wire_px > 0);
+    } catch (exc) {
+      toast(`Roadmap not captured: ${exc.message}`, true);
+    } finally {
+      capture.disabled = stats.role !== "operator";
+    }
+  });
   $("wallmap-clear").addEventListener("click", () => wall.clear());
 
   const setLimit = (limit) => {
@@ -133,6 +148,9 @@ function start(token) {
     stats.role = role;
     setText($("role"), role || "…");
     jog.setRole(role); robot.setRole(role); trials.setRole(role);
+    capture.disabled = role !== "operator";
+    capture.title = role === "operator" ? "Take the empty vessel from the live camera as the roadmap (retract the wire first)"
+      : "Only the operator can recapture the roadmap";
   };
 
   // seed what the socket only sends on change: the alarms and the CF limit
@@ -179,6 +197,7 @@ function start(token) {
   socket.on("ft", (m) => { charts.addFt(m); readout.ft = m; readout.dirty = true; });
   socket.on("robot", (m) => { robot.setRobot(m); jog.setEstop(m.estop); });
   socket.on("image", (m) => live.setImage(m));
+  socket.on("walls", (m) => { live.setWalls(m.wall_mm); wall.setWalls(m.wall_mm); });
   socket.on("cf_map", (m) => wall.setMap(m));
   socket.on("alarm", (m) => { alarms.setAlarm(m); if (m.kind === "cf_limit") pollSafety(); });
   socket.on("health", (m) => alarms.setHealth(m));

@@ -23,6 +23,7 @@ from ..core.profiles import rotated_material
 from ..core.segmentation import segment_frame, vessel_boundary
 from ..core.segmentation.roadmap import clean_roadmap
 from ..core.segmentation.types import FrameSegmentation, SegmentationParams
+from ..core.segmentation.vessel import edge_polylines_px
 from ..core.tracking import ContactTracker
 from ..errors import ConvergenceError
 from .config import CalibrationConfig, GuidewireConfig, ModelConfig, SegmentationConfig
@@ -105,6 +106,11 @@ class FrameAnalyzer:
     def roadmap_has_wire(self) -> bool:
         """Whether the roadmap showed a wire: walls it touched there cannot be measured."""
         return bool(self.roadmap_wire.any())
+
+    def wall_polylines_mm(self) -> list[np.ndarray]:
+        """The roadmap's vessel walls as polylines (each (n, 2) mm, image frame): what the
+        dashboard draws and the wall CF map bins when no phantom model gives the walls."""
+        return [self.plane.points_to_mm(p) for p in edge_polylines_px(self.boundary.edges)]
 
     @property
     def frame_shape(self) -> tuple[int, int]:

@@ -82,6 +82,7 @@ class OpencvCamera:
         self._clock = clock
         self._unix_offset_s = time.time() - clock()
         self._lock = threading.Lock()
+        self._new_frame = threading.Condition(self._lock)  # wait_frame() wakes on a frame
         self._latest: Frame | None = None
         self._handed = -1
         self._count = 0
@@ -127,13 +128,10 @@ class OpencvCamera:
 
     def wait_frame(self, timeout_s: float) -> bool:
         """Wait up to timeout_s for a frame not yet grabbed."""
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            with self._lock:
-                if self._latest is not None and self._latest.index != self._handed:
-                    return True
-            time.sleep(0.005)
-        return False
+        with self._new_frame:
+            return self._new_frame.wait_for(
+                lambda: self._latest is not None and self._latest.index != self._handed,
+                max(0.0, timeout_s))
 
     def captured_unix_s(self, frame: Frame) -> float:
         """Wall time (s since the epoch) the frame was read."""
@@ -222,9 +220,9 @@ class OpencvCamera:
                                 continue
                         reason = f"frames stopped from {self.source!r}"
                         break
-                    delivered += 1
                     backoff = self.backoff_s
-                    self._publish(image)
+                    self._publish(image, delivered if self.is_file else None)
+                    delivered += 1
                     if self.is_file:
                         next_t += period
                         wait = next_t - self._clock()
@@ -241,7 +239,8 @@ class OpencvCamera:
             backoff = min(self.backoff_max_s, backoff * 2)
             self._reconnects += 1
 
-    def _publish(self, image: Any) -> None:
+    def _publish(self, image: Any, source_frame: int | None = None) -> None:
+        """Hand out `image` as the newest frame; source_frame: its number in a video file."""
         import cv2
 
         arr = np.asarray(image)
@@ -254,7 +253,7 @@ class OpencvCamera:
         arr.setflags(write=False)
         t_s = self._clock()
         with self._lock:
-            self._latest = Frame(self._count, t_s, arr)
+            self._latest = Frame(self._count, t_s, arr, source_frame)
             self._count += 1
             self._size = (int(arr.shape[0]), int(arr.shape[1]))
             self._last_frame_s = t_s
@@ -263,6 +262,7 @@ class OpencvCamera:
                              f"{self._fps:g} fps requested"
                              + (f", {self._reported_fps:g} reported" if self._reported_fps
                                 else ""))
+            self._new_frame.notify_all()
 
     @property
     def ended(self) -> bool:

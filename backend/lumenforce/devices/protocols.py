@@ -154,11 +154,13 @@ class FTSample:
 @dataclass(frozen=True, eq=False)
 class Frame:
     """One camera frame: running index (0 = first frame), exposure time t_s (s), image (H, W)
-    uint8 (read-only)."""
+    uint8 (read-only); source_frame: its number at the source where that differs from the
+    running index (a video file's frame number, which restarts when the file loops)."""
 
     index: int
     t_s: float
     image: np.ndarray = field(repr=False)
+    source_frame: int | None = None
 
 
 @runtime_checkable

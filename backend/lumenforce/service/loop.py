@@ -125,6 +125,8 @@ class LiveLoop:
         self._alarms: dict[tuple[str, str], _Alarm] = {}
         self._alarm_lock = threading.Lock()
         self._last_image: tuple[int, np.ndarray] | None = None
+        self._received = threading.Condition()  # frame_after() waits for a frame on it
+        self._last_received: tuple[Frame, float] | None = None  # (frame, captured unix s)
         self._last_robot_t_s: float | None = None  # device time of the last telemetry row
         # for the monitoring watchdog: what the frame worker does since when (monotonic s),
         # and when it last published an analysed frame (plain attributes: no lock to wait on)
@@ -311,6 +313,18 @@ class LiveLoop:
                 self._analyzer = None  # restart the analysis from a clean state
                 self._stop.wait(0.05)
 
+    def frame_after(self, after_unix_s: float, timeout_s: float) -> Frame | None:
+        """The first camera frame the loop receives that was captured at or after
+        after_unix_s (unix s), waiting up to timeout_s; None when none came (a roadmap
+        recapture takes its image so, without taking frames from the loop)."""
+        def fresh() -> bool:
+            return self._last_received is not None and self._last_received[1] >= after_unix_s
+        with self._received:
+            if not self._received.wait_for(fresh, timeout_s):
+                return None
+            assert self._last_received is not None
+            return self._last_received[0]
+
     def _analyzer_now(self) -> FrameAnalyzer:
         if self._rebuild.is_set() or self._analyzer is None:
             self._rebuild.clear()
@@ -336,6 +350,9 @@ class LiveLoop:
         captured = (self.frame_unix_s(frame) if self.frame_unix_s is not None
                     else self.camera.captured_unix_s(frame))
         self._stage = (f"analysing frame {frame.index}", time.monotonic())
+        with self._received:
+            self._last_received = (frame, captured)
+            self._received.notify_all()
         analyzer = self._analyzer_now()
         rotation = self._rotation()
         result = analyzer.analyze(frame.image, frame.index, frame.t_s, rotation)
@@ -354,7 +371,8 @@ class LiveLoop:
         self._stage = (f"publishing frame {frame.index}", time.monotonic())
         self.hub.publish(msg.frame_message(
             result, captured_unix_s=captured, latency_ms=latency_ms, centerline_mm=centerline,
-            stress=stress, over_limit=over, recording_trial=trial))
+            stress=stress, over_limit=over, recording_trial=trial,
+            source_frame=frame.index if frame.source_frame is None else frame.source_frame))
         self.last_published_s = time.monotonic()
         self.latest_result = result
         self._record_stats(frame, latency_ms, result.seconds)

@@ -91,8 +91,11 @@ def contact_sum(contacts: Sequence[dict[str, Any]]) -> tuple[float, float]:
 
 def frame_message(result: Any, *, captured_unix_s: float, latency_ms: float,
                   centerline_mm: np.ndarray | None, stress: np.ndarray | None,
-                  over_limit: bool, recording_trial: int | None) -> dict[str, Any]:
-    """The "frame" message of one FrameResult (see the module docstring for units)."""
+                  over_limit: bool, recording_trial: int | None,
+                  source_frame: int | None = None) -> dict[str, Any]:
+    """The "frame" message of one FrameResult (see the module docstring for units);
+    source_frame: the frame's number at its source (a video file's frame number, as in
+    analyze's `frame` column; the running index for a live camera)."""
     ok = result.status in WITH_FORCES
     contacts = [{"id": int(c["contact_id"]), "x_mm": num(c["x_mm"], 4),
                  "y_mm": num(c["y_mm"], 4), "fx_N": num(c["fx_N"]), "fy_N": num(c["fy_N"]),
@@ -101,7 +104,9 @@ def frame_message(result: Any, *, captured_unix_s: float, latency_ms: float,
     sum_fx, sum_fy = contact_sum(result.contacts) if ok else (math.nan, math.nan)
     tip = [num(result.tip_mm[0], 4), num(result.tip_mm[1], 4)]
     return {
-        "type": "frame", "frame": int(result.index), "t_s": num(result.t_s),
+        "type": "frame", "frame": int(result.index),
+        "source_frame": int(result.index if source_frame is None else source_frame),
+        "t_s": num(result.t_s),
         "captured_unix_s": num(captured_unix_s), "status": result.status,
         "message": result.message, "latency_ms": num(latency_ms, 3),
         "centerline_mm": ([] if centerline_mm is None
@@ -217,11 +222,20 @@ def cf_map_message(points_mm: np.ndarray, f_N: np.ndarray,
                      "f_N": num(maximum[2])})}
 
 
+def _polylines(lines: Sequence[np.ndarray]) -> list[list[list[float]]]:
+    return [np.round(np.asarray(p, float), 3).tolist() for p in lines]
+
+
 def hello_message(role: str, wall_mm: Sequence[np.ndarray], cf_limit_N: float
                   ) -> dict[str, Any]:
     """The first message on a connection: the client's role, the service's clock (unix s:
     with the messages' captured_unix_s the client tells their age), the vessel wall
     polylines and the CF limit."""
     return {"type": "hello", "role": role, "server_unix_s": num(time.time()),
-            "wall_mm": [np.round(np.asarray(p, float), 3).tolist() for p in wall_mm],
+            "wall_mm": _polylines(wall_mm),
             "cf_limit_N": num(cf_limit_N)}
+
+
+def walls_message(wall_mm: Sequence[np.ndarray]) -> dict[str, Any]:
+    """New vessel walls (a recaptured roadmap): the polylines as in the hello."""
+    return {"type": "walls", "server_unix_s": num(time.time()), "wall_mm": _polylines(wall_mm)}

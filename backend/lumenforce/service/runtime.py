@@ -1,5 +1,12 @@
 """The Runtime of `lumenforce serve`: config -> database (store + recorder) -> devices (the
-digital twin when simulated) -> FrameAnalyzer -> LiveLoop + Hub, and the jog controller.
+digital twin only when a device is simulated) -> FrameAnalyzer -> LiveLoop + Hub, and the jog
+controller.
+
+Where the analysis starts from: with the twin's camera, its empty vessel, scale and base point
+fill what the config leaves out and the walls are the phantom's; with a real camera the config
+gives [calibration], [base] and [guidewire], the roadmap is `[segmentation] roadmap`
+("first_frame": the camera's first frame; POST /api/config/roadmap recaptures it from the live
+camera) and the walls are the roadmap's segmented vessel boundary.
 
 `Runtime(config)` only reads or makes the tokens; `start()` opens everything (migrating the
 database and marking trials left recording by a crash as interrupted) and `close()` shuts it
@@ -18,7 +25,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, replace
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 from pydantic import ValidationError
@@ -43,7 +50,7 @@ from lumenforce.service.hub import Hub
 from lumenforce.service.instance_lock import DataDirLock
 from lumenforce.service.jog import JogController
 from lumenforce.service.loop import LiveLoop
-from lumenforce.service.messages import hello_message
+from lumenforce.service.messages import hello_message, walls_message
 from lumenforce.service.rig_devices import RigDevices, build_devices
 from lumenforce.service.storage.db import open_database
 from lumenforce.service.storage.errors import StorageError, UploadStorageError
@@ -53,6 +60,8 @@ from lumenforce.service.twin import DigitalTwin
 from lumenforce.service.watchdog import MonitorWatchdog
 
 READ_ONLY_SEGMENTATION_KEYS = ("roadmap",)
+FIRST_FRAME_TIMEOUT_S = 10.0  # start-up waits this long for a real camera's first frame
+RECAPTURE_TIMEOUT_S = 3.0  # a recapture waits this long for a frame taken after the request
 
 
 class RuntimeStateError(LumenForceError, RuntimeError):
@@ -66,7 +75,7 @@ class RuntimeSetupError(LumenForceError):
 @dataclass(frozen=True)
 class AnalysisSettings:
     """What the analyzer is built from; `*_source` say where each came from ("config",
-    "twin" or "api")."""
+    "twin", "camera", "api" or the roadmap's file)."""
 
     calibration: CalibrationConfig
     base_px: tuple[float, float]
@@ -93,6 +102,17 @@ def _factory(settings: AnalysisSettings, built: FrameAnalyzer) -> Callable[[], F
     def make() -> FrameAnalyzer:
         return pending.pop() if pending else settings.analyzer()
     return make
+
+
+Section = TypeVar("Section")
+
+
+def _required(key: str, value: Section | None, driver: str, what: str) -> Section:
+    """A rig config section the analysis cannot do without (RuntimeSetupError naming it)."""
+    if value is None:
+        raise RuntimeSetupError(f"[{key}]: required with camera.driver = {driver!r} "
+                                f"(give {what})")
+    return value
 
 
 def _section_error(section: str, exc: ValidationError) -> TrialConfigError:
@@ -125,6 +145,7 @@ class Runtime:
         self._loop: LiveLoop | None = None
         self._monitor: MonitorWatchdog | None = None
         self._settings: AnalysisSettings | None = None
+        self._walls_mm: list[np.ndarray] = []
 
     # -- life cycle -------------------------------------------------------------------------
     def start(self) -> None:
@@ -139,8 +160,9 @@ class Runtime:
             self._store = TrialStore(self._engine)
             self.interrupted = self._store.mark_interrupted()
             self._recorder = Recorder(self._engine)
-            self._twin = DigitalTwin(self.config)
-            self._twin.start()
+            if self.config.uses_twin:
+                self._twin = DigitalTwin(self.config)
+                self._twin.start()
             try:
                 self._devices = build_devices(self.config, self._twin)
             except DeviceError as exc:
@@ -150,6 +172,7 @@ class Runtime:
                                       self._safety.stop_on_limit)
             self._settings = self._initial_settings()
             analyzer = self._settings.analyzer()
+            self._walls_mm = self._walls_of(analyzer)
             self._loop = self._make_loop(analyzer)
             loop = self._loop
             self._monitor = MonitorWatchdog(lambda: loop.last_published_s, loop.stage,
@@ -162,14 +185,27 @@ class Runtime:
             raise
 
     def _make_loop(self, analyzer: FrameAnalyzer) -> LiveLoop:
-        twin, jog, recorder = self.twin, self.jog, self.recorder
+        jog, recorder = self.jog, self.recorder
         camera = self.camera
         return LiveLoop(camera, _factory(self.settings, analyzer), self.hub, recorder,
                         self.robot.telemetry, self.ft_sensor, config=self.config,
                         cf_limit_N=self._safety.cf_limit_N, on_cf=jog.on_cf,
                         frame_unix_s=camera.captured_unix_s,
-                        robot_flags=self._robot_flags, wall_mm=twin.wall_polylines_mm(),
+                        robot_flags=self._robot_flags,
+                        wall_mm=self._walls_mm if self._phantom_camera else None,
                         on_device_error=self._on_device_error)
+
+    @property
+    def _phantom_camera(self) -> bool:
+        """Whether the frames are the twin's (its phantom model gives walls and defaults)."""
+        return self.config.camera.driver == "simulated"
+
+    def _walls_of(self, analyzer: FrameAnalyzer) -> list[np.ndarray]:
+        """The walls drawn and mapped: the twin's phantom walls with its camera, else the
+        roadmap's segmented vessel boundary."""
+        if self._phantom_camera:
+            return self.twin.wall_polylines_mm()
+        return analyzer.wall_polylines_mm()
 
     def _on_device_error(self, device: str, message: str | None) -> None:
         """A device failed (message) or recovered (None): a failure stops the robot."""
@@ -239,6 +275,9 @@ class Runtime:
 
     @property
     def twin(self) -> DigitalTwin:
+        """The digital twin (RuntimeStateError when every device is real: none runs)."""
+        if self._twin is None and self.started:
+            raise RuntimeStateError("no digital twin runs: every device of this rig is real")
         twin: DigitalTwin = self._require(self._twin)
         return twin
 
@@ -318,7 +357,7 @@ class Runtime:
 
     def hello(self, role: str) -> dict[str, Any]:
         """The first websocket message for a client of `role`."""
-        return hello_message(role, self.twin.wall_polylines_mm(), self._safety.cf_limit_N)
+        return hello_message(role, self._walls_mm, self._safety.cf_limit_N)
 
     # -- trials ------------------------------------------------------------------------------
     def start_trial(self, trial_id: int) -> TrialInfo:
@@ -352,23 +391,47 @@ class Runtime:
 
     # -- configuration -----------------------------------------------------------------------
     def _initial_settings(self) -> AnalysisSettings:
-        cfg, twin = self.config, self.twin
-        defaults = twin.trial_config()
-        base = cfg.base.point_px if cfg.base else defaults.base.point_px
+        cfg = self.config
+        calibration, base, guidewire = cfg.calibration, cfg.base, cfg.guidewire
+        segmentation = cfg.segmentation
+        if self._phantom_camera:  # the twin's scale, base point and wire fill the gaps
+            defaults = self.twin.trial_config()
+            calibration, base, guidewire = defaults.calibration, defaults.base, \
+                defaults.guidewire
+            segmentation = defaults.segmentation
+        # a real camera: nothing of the twin's phantom fits its frames, the config says it
+        driver = cfg.camera.driver
+        calibration = _required("calibration", calibration, driver, "mm_per_px or a homography")
+        base = _required("base", base, driver, "point_px, the pixel where the wire starts")
+        guidewire = _required("guidewire", guidewire, driver, "the wire's profile, diameter_mm")
         roadmap_path = cfg.segmentation.roadmap
-        if roadmap_path == "first_frame":
-            roadmap, roadmap_source = twin.roadmap(), "twin"
-        else:
+        if roadmap_path != "first_frame":
             roadmap, roadmap_source = read_image_gray(Path(roadmap_path), "roadmap"), \
                 str(roadmap_path)
+        elif self._phantom_camera:
+            roadmap, roadmap_source = self.twin.roadmap(), "twin"
+        else:
+            roadmap, roadmap_source = self._first_camera_frame(), "camera"
+        point = base.point_px
         return AnalysisSettings(
-            calibration=cfg.calibration or defaults.calibration,
-            base_px=(float(base[0]), float(base[1])),
-            guidewire=cfg.guidewire or defaults.guidewire,
-            segmentation=cfg.segmentation, model=cfg.model, roadmap=roadmap,
+            calibration=calibration, base_px=(float(point[0]), float(point[1])),
+            guidewire=guidewire, segmentation=segmentation, model=cfg.model, roadmap=roadmap,
             calibration_source="config" if cfg.calibration else "twin",
             guidewire_source="config" if cfg.guidewire else "twin",
             roadmap_source=roadmap_source, roadmap_unix_s=time.time())
+
+    def _first_camera_frame(self) -> np.ndarray:
+        """The camera's first frame (the loop is not running yet), for roadmap = first_frame."""
+        camera = self.camera
+        if camera.wait_frame(FIRST_FRAME_TIMEOUT_S):
+            frame = camera.grab()
+            if frame is not None:
+                return frame.image
+        status = camera.status()
+        raise RuntimeSetupError(
+            f"camera: no frame within {FIRST_FRAME_TIMEOUT_S:g} s for [segmentation] roadmap = "
+            f"\"first_frame\" ({status.message or 'no reason given'}); check camera.source or "
+            "give an empty-vessel image as roadmap")
 
     def _apply(self, settings: AnalysisSettings) -> None:
         """Build the analyzer of `settings` (raising for unusable ones) and hand it over;
@@ -474,18 +537,38 @@ class Runtime:
         return self.segmentation_info()
 
     def recapture_roadmap(self) -> dict[str, Any]:
-        """A new roadmap from the camera: the twin's empty vessel (see twin.roadmap)."""
-        roadmap = self.twin.roadmap()
+        """A new roadmap from the live camera (the twin's empty vessel with the twin's camera;
+        else the first frame taken after the request: the vessel must be empty then); the
+        walls follow it and clients get them in a "walls" message."""
+        if self._phantom_camera:
+            roadmap, source = self.twin.roadmap(), "twin"
+        else:
+            roadmap, source = self._live_camera_frame(), "camera"
         with self._config_lock:
-            settings = replace(self.settings, roadmap=roadmap, roadmap_source="twin",
+            settings = replace(self.settings, roadmap=roadmap, roadmap_source=source,
                                roadmap_unix_s=time.time())
             analyzer = settings.analyzer()
             self.loop.set_analyzer_factory(_factory(settings, analyzer))
             self._settings = settings
+            if not self._phantom_camera:
+                self._walls_mm = self._walls_of(analyzer)
+                self.hub.publish(walls_message(self._walls_mm))
         return {"width_px": int(roadmap.shape[1]), "height_px": int(roadmap.shape[0]),
                 "captured_unix_s": settings.roadmap_unix_s,
                 "wire_px": int(np.count_nonzero(analyzer.roadmap_wire)),
                 "source": settings.roadmap_source}
+
+    def _live_camera_frame(self) -> np.ndarray:
+        """The image of the first frame the loop receives after now (RuntimeStateError naming
+        the camera's state when none comes within RECAPTURE_TIMEOUT_S)."""
+        asked_unix_s = time.time()
+        frame = self.loop.frame_after(asked_unix_s, RECAPTURE_TIMEOUT_S)
+        if frame is None:
+            status = self.camera.status()
+            raise RuntimeStateError(
+                f"no camera frame within {RECAPTURE_TIMEOUT_S:g} s to capture the roadmap "
+                f"from ({status.message or 'camera ' + ('ok' if status.ok else 'not ok')})")
+        return frame.image
 
     def safety_info(self) -> dict[str, Any]:
         return {"cf_limit_N": self._safety.cf_limit_N,

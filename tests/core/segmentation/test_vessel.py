@@ -119,3 +119,33 @@ def test_straight_wall_is_found_subpixel(x_wall):
     left = left[(left[:, 1] > 5) & (left[:, 1] < 115)]
     assert np.allclose(left[:, 0], x_wall, atol=0.05)
     assert np.allclose(b.lumen_side[b.points_px[:, 0] < 85][5:-5], [1.0, 0.0], atol=1e-3)
+
+
+def test_edge_polylines_trace_each_edge_once():
+    """Two one-pixel walls (a line and an arc) come back as polylines over their pixels, each
+    drawn once (a thin edge's contour goes out and back), specks left out."""
+    import cv2
+
+    from lumenforce.core.segmentation.vessel import edge_polylines_px
+
+    edges = np.zeros((120, 200), np.uint8)
+    cv2.line(edges, (10, 20), (190, 30), 255, 1)
+    cv2.ellipse(edges, (100, 90), (60, 25), 0, 200, 340, 255, 1)
+    edges[5, 5] = 255  # a speck
+    lines = edge_polylines_px(edges, tolerance_px=0.5)
+    assert lines and all(line.shape[1] == 2 for line in lines)
+    ys, xs = np.nonzero(edges)
+    pixels = np.column_stack([xs, ys]).astype(float)
+    # every polyline vertex is an edge pixel, and every wall pixel is within 1 px of a segment
+    for line in lines:
+        assert np.min(np.hypot(*(pixels[None] - line[:, None]).transpose(2, 0, 1)), axis=1
+                      ).max() < 1e-9
+    dense = np.vstack([np.linspace(a, b, int(np.hypot(*(b - a)) * 4) + 2)
+                       for line in lines for a, b in zip(line[:-1], line[1:], strict=True)])
+    wall = pixels[np.hypot(pixels[:, 0] - 5, pixels[:, 1] - 5) > 0]
+    near = np.hypot(*(wall[:, None] - dense[None]).transpose(2, 0, 1)).min(axis=1)
+    assert near.max() <= 1.0
+    # drawn once: the polylines are about as long as the walls, not twice as long
+    length = sum(np.hypot(*np.diff(line, axis=0).T).sum() for line in lines)
+    wall_length = np.hypot(180, 10) + 0.5 * np.pi * (60 + 25) * 140 / 180  # about
+    assert 0.85 * wall_length < length < 1.3 * wall_length

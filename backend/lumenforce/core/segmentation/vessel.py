@@ -116,3 +116,42 @@ def vessel_boundary(roadmap_gray: np.ndarray, params: SegmentationParams,
     sign = _lumen_sign(blurred, xs, ys)
     lumen_side = sign * gradient if sign else None
     return VesselBoundary(edges, points, distance, lut[labels], lumen_side, roadmap)
+
+
+def edge_polylines_px(edges: np.ndarray, min_points: int = 8, tolerance_px: float = 0.7
+                      ) -> list[np.ndarray]:
+    """The edge pixels of a boundary (H, W mask, nonzero on edges) as open polylines (each
+    (n, 2) float [x, y] px, simplified to tolerance_px), for drawing the walls: each edge pixel
+    is drawn once (a one-pixel edge's contour goes out and back; the way back is dropped),
+    runs shorter than min_points pixels (specks) are left out."""
+    mask = (np.asarray(edges) > 0).astype(np.uint8)
+    contours, _ = cv2.findContours(mask, cv2.RETR_LIST, cv2.CHAIN_APPROX_NONE)
+    seen = np.zeros(mask.shape, dtype=bool)
+    runs: list[np.ndarray] = []
+
+    def keep(run: list[tuple[int, int]]) -> None:
+        if len(run) >= 2:
+            pts = np.asarray(run, dtype=np.int32).reshape(-1, 1, 2)
+            runs.append(cv2.approxPolyDP(pts, tolerance_px, False).reshape(-1, 2)
+                        .astype(float))
+
+    for contour in contours:
+        points = contour.reshape(-1, 2)
+        if len(np.unique(points, axis=0)) < min_points:
+            continue  # a speck
+        run: list[tuple[int, int]] = []
+        previous: tuple[int, int] | None = None
+        for x, y in points:
+            here = (int(x), int(y))
+            if seen[y, x]:
+                if run:  # end the run on this (drawn) pixel: no gap between runs
+                    keep([*run, here])
+                run = []
+            else:
+                seen[y, x] = True
+                if not run and previous is not None:
+                    run.append(previous)  # start from the drawn pixel before it
+                run.append(here)
+            previous = here
+        keep(run)
+    return runs

@@ -138,7 +138,9 @@ def put_segmentation(runtime: RuntimeDep, _: Operator,
              summary="Recapture the roadmap (empty vessel)")
 def recapture_roadmap(runtime: RuntimeDep, _: Operator) -> RoadmapPublic:
     """Take the roadmap (the vessel without the wire) from the camera now: the twin renders
-    its empty vessel; a real camera's newest frame is used, so retract the wire first."""
+    its empty vessel; with a real camera the first frame taken after the request is used, so
+    retract the wire first (wire_px > 0 says a wire was seen in it). The walls follow the new
+    roadmap; clients get them in a "walls" message."""
     return RoadmapPublic.model_validate(runtime.recapture_roadmap())
 
 
