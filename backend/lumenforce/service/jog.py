@@ -11,17 +11,16 @@ frame for too long) stops the robot and blocks insertion until it is lifted.
 `estop()` and `stop()` take no lock and wait for nothing but the robot's own (non-blocking)
 command: a jog that is being applied meanwhile notices them after its command and undoes it.
 The deadman thread's lock is held only around robot commands, never by configuration,
-storage or analysis.
+storage or analysis. The deadman reads and waits on `clock` (a FakeClock in tests).
 """
 
 from __future__ import annotations
 
 import math
 import threading
-import time
-from collections.abc import Callable
 from dataclasses import dataclass
 
+from lumenforce.clock import SYSTEM_CLOCK, Clock
 from lumenforce.devices.protocols import Robot, RobotLimits, VelocityCommand
 from lumenforce.errors import FieldError, LumenForceError
 
@@ -62,7 +61,7 @@ class JogController:
 
     def __init__(self, robot: Robot, limits: RobotLimits, cf_limit_N: float,
                  stop_on_limit: bool, deadman_s: float = 0.3,
-                 clock: Callable[[], float] = time.monotonic) -> None:
+                 clock: Clock = SYSTEM_CLOCK) -> None:
         if not (math.isfinite(deadman_s) and deadman_s > 0.0):
             raise JogValueError("deadman_s", f"must be > 0, got {deadman_s}")
         self._robot = robot
@@ -125,7 +124,7 @@ class JogController:
             command = self._robot.command_velocity(ins, rot)
             moving = ins != 0.0 or rot != 0.0
             self._command = (command.insertion_mm_s, command.rotation_deg_s)
-            self._deadline = self._clock() + self._deadman_s if moving else None
+            self._deadline = self._clock.monotonic() + self._deadman_s if moving else None
             if self._stops != stops:  # a stop or an e-stop came while this was applied
                 self._deadline, self._command = None, (0.0, 0.0)
                 if self._estop:
@@ -219,7 +218,7 @@ class JogController:
     def check_deadman(self) -> float | None:
         """Stop the robot if the deadman has lapsed (what the watchdog thread runs); the
         seconds left until it lapses, None when no jog is live."""
-        deadline, now = self._deadline, self._clock()  # no lock: never waits for a jog
+        deadline, now = self._deadline, self._clock.monotonic()  # no lock: never waits for a jog
         if deadline is None:
             return None
         if now < deadline:
@@ -234,14 +233,15 @@ class JogController:
         return None
 
     def _watch(self) -> None:
-        """Stop the robot when the deadman lapses."""
+        """Stop the robot when the deadman lapses: sleep on the clock until the deadline or a
+        renewal (jog and close set _wake; a stop only clears the deadline, seen on waking)."""
         while True:
+            self._wake.clear()  # before the checks: a renewal or close after it ends the wait
             with self._lock:
                 if self._closed:
                     return
             remaining = self.check_deadman()
-            self._wake.wait(None if remaining is None else min(remaining, 0.05))
-            self._wake.clear()
+            self._clock.wait(self._wake, remaining)
 
     def close(self) -> None:
         """Stop the robot and the watchdog."""

@@ -14,13 +14,13 @@ from __future__ import annotations
 
 import math
 import threading
-import time
 from collections import deque
 from collections.abc import Callable, Sequence
 from typing import Any, Protocol
 
 import numpy as np
 
+from lumenforce.clock import SYSTEM_CLOCK, Clock
 from lumenforce.io.trial_files import WITH_FORCES
 
 from ..analysis.config import TrialConfig
@@ -80,7 +80,8 @@ class LiveLoop:
     robot_flags() -> {"jog_active", "estop", "insert_blocked"} for the robot messages;
     wall_mm: the wall polylines of the CF map (default: the analyzer's vessel boundary);
     on_device_error(device, message | None): a device failed (message) or recovered (None);
-    mm_per_px: (x, y) scale of the frame for the image message (default from the analyzer).
+    mm_per_px: (x, y) scale of the frame for the image message (default from the analyzer);
+    clock: what the loop reads (monotonic and unix s) and waits on, device time aside.
     """
 
     def __init__(self, camera: Camera, analyzer_factory: Callable[[], FrameAnalyzer], hub: Hub,
@@ -95,7 +96,9 @@ class LiveLoop:
                  on_device_error: Callable[[str, str | None], None] | None = None,
                  mm_per_px: tuple[float, float] | None = None,
                  robot_rate_hz: float = 20.0, health_rate_hz: float = 1.0,
-                 retry_s: float = 0.5, stats_window: int = 600) -> None:
+                 retry_s: float = 0.5, stats_window: int = 600,
+                 clock: Clock = SYSTEM_CLOCK) -> None:
+        self._clock = clock
         self.camera = camera
         self.analyzer_factory = analyzer_factory
         self.hub = hub
@@ -130,7 +133,7 @@ class LiveLoop:
         self._last_robot_t_s: float | None = None  # device time of the last telemetry row
         # for the monitoring watchdog: what the frame worker does since when (monotonic s),
         # and when it last published an analysed frame (plain attributes: no lock to wait on)
-        self._stage: tuple[str, float] = ("not started", time.monotonic())
+        self._stage: tuple[str, float] = ("not started", clock.monotonic())
         self.last_published_s: float | None = None
         self._dropped_seen = 0  # recorder rows dropped by its bound, as last seen
         self.latest_result: FrameResult | None = None
@@ -222,7 +225,7 @@ class LiveLoop:
             if alarm.active == active and (not active or alarm.message == message):
                 return
             alarm.active, alarm.message = active, message
-            alarm.since_unix_s = time.time() if active else alarm.since_unix_s
+            alarm.since_unix_s = self._clock.time() if active else alarm.since_unix_s
             since = alarm.since_unix_s
         self.hub.publish(msg.alarm_message(kind, active, message, since, device))
         if kind == "device" and device is not None and self.on_device_error is not None:
@@ -287,7 +290,7 @@ class LiveLoop:
     def stage(self) -> str:
         """What the frame worker is doing and for how long (for the monitoring watchdog)."""
         name, since = self._stage
-        return f"{name} for {time.monotonic() - since:.1f} s"
+        return f"{name} for {self._clock.monotonic() - since:.1f} s"
 
     def set_monitor_alarm(self, active: bool, message: str) -> None:
         """The monitoring watchdog's alarm (published like the others)."""
@@ -295,13 +298,13 @@ class LiveLoop:
 
     def _frame_worker(self) -> None:
         while not self._stop.is_set():
-            self._stage = ("waiting for a camera frame", time.monotonic())
+            self._stage = ("waiting for a camera frame", self._clock.monotonic())
             try:
                 frame = self._next_frame()
             except Exception as exc:
                 self._error("camera", exc)
                 self._set_alarm("device", "camera", True, f"camera failed: {exc}")
-                self._stop.wait(self.retry_s)
+                self._clock.wait(self._stop, self.retry_s)
                 continue
             self._set_alarm("device", "camera", False, "camera ok")
             if frame is None:
@@ -311,7 +314,7 @@ class LiveLoop:
             except Exception as exc:  # a bug in one frame must not stop the loop
                 self._error("analysis", exc)
                 self._analyzer = None  # restart the analysis from a clean state
-                self._stop.wait(0.05)
+                self._clock.wait(self._stop, 0.05)
 
     def frame_after(self, after_unix_s: float, timeout_s: float) -> Frame | None:
         """The first camera frame the loop receives that was captured at or after
@@ -349,7 +352,7 @@ class LiveLoop:
     def _process(self, frame: Frame) -> None:
         captured = (self.frame_unix_s(frame) if self.frame_unix_s is not None
                     else self.camera.captured_unix_s(frame))
-        self._stage = (f"analysing frame {frame.index}", time.monotonic())
+        self._stage = (f"analysing frame {frame.index}", self._clock.monotonic())
         with self._received:
             self._last_received = (frame, captured)
             self._received.notify_all()
@@ -367,13 +370,13 @@ class LiveLoop:
         stress = (msg.bending_stress(result.shape_mm, analyzer.material, rotation)
                   if ok and result.shape_mm is not None else None)
         trial = self._recording
-        latency_ms = 1e3 * (time.time() - captured)
-        self._stage = (f"publishing frame {frame.index}", time.monotonic())
+        latency_ms = 1e3 * (self._clock.time() - captured)
+        self._stage = (f"publishing frame {frame.index}", self._clock.monotonic())
         self.hub.publish(msg.frame_message(
             result, captured_unix_s=captured, latency_ms=latency_ms, centerline_mm=centerline,
             stress=stress, over_limit=over, recording_trial=trial,
             source_frame=frame.index if frame.source_frame is None else frame.source_frame))
-        self.last_published_s = time.monotonic()
+        self.last_published_s = self._clock.monotonic()
         self.latest_result = result
         self._record_stats(frame, latency_ms, result.seconds)
         if ok and math.isfinite(result.max_f_N):
@@ -405,7 +408,7 @@ class LiveLoop:
         self.frames += 1
         self._latency_ms.append(latency_ms)
         self._analyze_ms.append(1e3 * seconds)
-        self._done_unix.append(time.time())
+        self._done_unix.append(self._clock.time())
         self._frame_t.append((frame.index, frame.t_s))
 
     # --- device worker ----------------------------------------------------------------------
@@ -418,14 +421,14 @@ class LiveLoop:
             tasks.append((1.0 / self.live.jpeg_rate_hz, self._send_image))
         tasks.append((1.0 / self.live.cf_map_rate_hz, self._send_cf_map))
         tasks.append((1.0 / self.health_rate_hz, self._send_health))
-        due = [time.monotonic()] * len(tasks)
+        due = [self._clock.monotonic()] * len(tasks)
         while not self._stop.is_set():
-            now = time.monotonic()
+            now = self._clock.monotonic()
             for k, (period, task) in enumerate(tasks):
                 if now >= due[k]:
                     due[k] = max(due[k] + period, now)  # no burst after a stall
                     task()
-            self._stop.wait(max(0.0, min(due) - time.monotonic()))
+            self._clock.wait(self._stop, max(0.0, min(due) - self._clock.monotonic()))
 
     def _poll_ft(self) -> None:
         if self.ft_sensor is None:
@@ -435,7 +438,7 @@ class LiveLoop:
         except Exception as exc:
             self._error("ft_sensor", exc)
             self._set_alarm("device", "ft_sensor", True, f"F/T sensor failed: {exc}")
-            self._stop.wait(self.retry_s)
+            self._clock.wait(self._stop, self.retry_s)
             return
         self._set_alarm("device", "ft_sensor", False, "F/T sensor ok")
         if not samples:
@@ -457,7 +460,7 @@ class LiveLoop:
         except Exception as exc:
             self._error("robot", exc)
             self._set_alarm("device", "robot", True, f"robot failed: {exc}")
-            self._stop.wait(self.retry_s)
+            self._clock.wait(self._stop, self.retry_s)
             return
         self._set_alarm("device", "robot", False, "robot ok")
         flags: dict[str, Any] = {}

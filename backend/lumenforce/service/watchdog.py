@@ -13,10 +13,10 @@ configuration, storage or analysis.
 from __future__ import annotations
 
 import threading
-import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
+from lumenforce.clock import SYSTEM_CLOCK, Clock
 from lumenforce.service.jog import JogController
 
 
@@ -34,18 +34,19 @@ class MonitorState:
 
 class MonitorWatchdog:
     """Watches `last_frame_s()` (monotonic time of the newest published frame, None before
-    any) and `stage()`; stalls go to `jog.set_monitor_block` and `on_change(active, message)`."""
+    any) and `stage()` every period_s of `clock` (which it also reads the age from); stalls go
+    to `jog.set_monitor_block` and `on_change(active, message)`."""
 
     def __init__(self, last_frame_s: Callable[[], float | None], stage: Callable[[], str],
                  jog: JogController, on_change: Callable[[bool, str], None], timeout_s: float,
-                 period_s: float = 0.05, clock: Callable[[], float] = time.monotonic) -> None:
+                 period_s: float = 0.05, clock: Clock = SYSTEM_CLOCK) -> None:
         if not timeout_s > 0 or not period_s > 0:
             raise ValueError(f"timeout_s {timeout_s} and period_s {period_s} must be > 0")
         self._last_frame_s, self._stage = last_frame_s, stage
         self._jog, self._on_change = jog, on_change
         self.timeout_s, self.period_s = float(timeout_s), float(period_s)
         self._clock = clock
-        self._started_s = clock()
+        self._started_s = clock.monotonic()
         self._stalled = False
         self._waiting = False  # blocked since start(), before the first frame
         self._state = MonitorState(False, None, "starting", "")
@@ -55,7 +56,7 @@ class MonitorWatchdog:
 
     def check(self) -> MonitorState:
         """One look (what the thread does every period_s): block or release."""
-        now, last = self._clock(), self._last_frame_s()
+        now, last = self._clock.monotonic(), self._last_frame_s()
         age = now - (self._started_s if last is None else last)
         stage = self._stage()
         if age > self.timeout_s:
@@ -95,7 +96,7 @@ class MonitorWatchdog:
         self._thread.start()
 
     def _run(self) -> None:
-        while not self._stop.wait(self.period_s):
+        while not self._clock.wait(self._stop, self.period_s):
             try:
                 self.check()
             except Exception:  # noqa: BLE001 - the watchdog must outlive any one failure

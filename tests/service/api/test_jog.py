@@ -1,10 +1,10 @@
 """JogController on the simulated robot: limits, deadman expiry, latched estop, CF restraint."""
 
 import math
-import time
 
 import pytest
 
+from lumenforce.clock import FakeClock
 from lumenforce.devices import RobotLimits, SimulatedRobot
 from lumenforce.service.jog import JogController, JogStateError, JogValueError
 
@@ -45,58 +45,59 @@ def test_out_of_range_is_refused_naming_axis_and_limit(robot, jog, ins, rot, fie
     assert robot.advance(0.5).insertion_mm_s == 0.0  # nothing was commanded
 
 
-class FakeClock:
-    """Monotonic seconds that move only when the test says so."""
-
-    def __init__(self) -> None:
-        self.t_s = 1000.0
-
-    def __call__(self) -> float:
-        return self.t_s
-
-
-def wait_until(condition, what: str, timeout_s: float = 10.0) -> None:
-    deadline = time.monotonic() + timeout_s
-    while not condition():
-        assert time.monotonic() < deadline, f"{what} within {timeout_s} s"
-        time.sleep(0.005)  # polling with a deadline
-
-
 @pytest.fixture
 def clock() -> FakeClock:
-    return FakeClock()
+    return FakeClock(monotonic_s=1000.0)
 
 
 @pytest.fixture
 def timed_jog(robot: SimulatedRobot, clock: FakeClock):
     controller = JogController(robot, LIMITS, cf_limit_N=0.3, stop_on_limit=True,
                                clock=clock)
+    clock.wait_for_sleepers(1)  # the deadman thread parked: no jog, no deadline
     yield controller
     controller.close()
 
 
 def test_deadman_lapses_300_ms_after_the_last_jog_never_before(robot, timed_jog, clock):
-    t0 = clock.t_s
     timed_jog.jog(10.0, 0.0)
-    clock.t_s = t0 + 0.2999
+    clock.wait_for_sleepers(1)  # parked again, now until the deadline
+    clock.advance(0.2999)
     assert timed_jog.check_deadman() == pytest.approx(0.0001)
     assert timed_jog.state().jog_active and timed_jog.lapses == 0
-    clock.t_s = t0 + 0.3  # the watchdog thread acts on its own
-    wait_until(lambda: timed_jog.lapses == 1, "the deadman lapsed")
-    assert not timed_jog.state().jog_active
+    assert clock.sleepers == 1  # the deadman thread is still waiting
+    clock.advance(0.0001)  # 0.3 s: the deadman thread wakes and acts on its own
+    clock.wait_for_sleepers(1)  # it has stopped the robot and parked again
+    assert timed_jog.lapses == 1 and not timed_jog.state().jog_active
     # the robot was told to stop: from 10 mm/s at 50 mm/s^2 it is at rest 0.2 s later
     robot.advance(0.3)
     assert robot.advance(0.01).insertion_mm_s == 0.0
+    clock.advance(10.0)  # no jog: nothing more to stop
+    clock.wait_for_sleepers(1)
+    assert timed_jog.lapses == 1
 
 
 def test_renewed_jog_keeps_moving(robot, timed_jog, clock):
     for _ in range(8):
         timed_jog.jog(4.0, 0.0)
-        clock.t_s += 0.25  # each renewal within the deadman
+        clock.wait_for_sleepers(1)  # the deadman thread saw the renewal
+        clock.advance(0.25)  # each renewal within the deadman
         assert timed_jog.check_deadman() == pytest.approx(0.05)
         assert timed_jog.state().jog_active
     assert timed_jog.lapses == 0
     assert robot.advance(0.2).insertion_mm_s == pytest.approx(4.0)
+    clock.advance(0.05)  # not renewed: the last jog lapses 0.3 s after it
+    clock.wait_for_sleepers(1)
+    assert timed_jog.lapses == 1 and not timed_jog.state().jog_active
+
+
+def test_a_stopped_jog_does_not_lapse(robot, timed_jog, clock):
+    timed_jog.jog(6.0, 30.0)
+    clock.wait_for_sleepers(1)
+    timed_jog.stop()
+    clock.advance(0.3)  # the deadman thread wakes at the old deadline and finds no jog
+    clock.wait_for_sleepers(1)
+    assert timed_jog.lapses == 0 and not timed_jog.state().jog_active
 
 
 def test_zero_jog_is_no_live_jog(jog):

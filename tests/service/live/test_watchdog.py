@@ -9,6 +9,7 @@ import time
 
 import pytest
 
+from lumenforce.clock import FakeClock
 from lumenforce.devices import RobotLimits, SimulatedRobot
 from lumenforce.service.jog import JogController, JogStateError
 from lumenforce.service.watchdog import MonitorWatchdog
@@ -17,28 +18,29 @@ LIMITS = RobotLimits(max_insertion_mm_s=20.0, max_rotation_deg_s=180.0,
                      insertion_accel_mm_s2=50.0, rotation_accel_deg_s2=720.0)
 
 
-class Clock:
-    def __init__(self) -> None:
-        self.t_s = 50.0
-
-    def __call__(self) -> float:
-        return self.t_s
-
-
 @pytest.fixture
 def parts():
     robot = SimulatedRobot(LIMITS, insertion_mm=100.0)
-    jog = JogController(robot, LIMITS, cf_limit_N=0.3, stop_on_limit=True)
-    clock = Clock()
+    # the deadman has a clock of its own that stays put: its lapse is not under test here
+    jog = JogController(robot, LIMITS, cf_limit_N=0.3, stop_on_limit=True,
+                        clock=FakeClock())
+    clock = FakeClock(monotonic_s=50.0)
     state = {"last": None, "stage": "waiting for a camera frame for 0.0 s"}
     alarms: list[tuple[bool, str]] = []
     watchdog = MonitorWatchdog(lambda: state["last"], lambda: state["stage"], jog,
                                lambda active, message: alarms.append((active, message)),
-                               timeout_s=0.5, clock=clock)
+                               timeout_s=0.5, period_s=0.05, clock=clock)
     watchdog.start()
+    clock.wait_for_sleepers(1)  # the watchdog thread waits for its first period
     yield robot, jog, clock, state, alarms, watchdog
     watchdog.close()
     jog.close()
+
+
+def step(clock: FakeClock, dt_s: float) -> None:
+    """Move the watchdog's clock on and let its thread look (once) and park again."""
+    clock.advance(dt_s)
+    clock.wait_for_sleepers(1)
 
 
 def test_insertion_waits_for_the_first_frame(parts):
@@ -46,22 +48,36 @@ def test_insertion_waits_for_the_first_frame(parts):
     with pytest.raises(JogStateError, match="no analysed frame yet"):
         jog.jog(5.0, 0.0)
     jog.jog(-2.0, 10.0)  # retraction and rotation are allowed
-    state["last"] = clock.t_s
-    assert watchdog.check().ok
+    step(clock, 0.05)
+    assert not watchdog.state.ok and "first analysed frame" in watchdog.state.message
+    with pytest.raises(JogStateError, match="no analysed frame yet"):
+        jog.jog(5.0, 0.0)
+    state["last"] = clock.monotonic()
+    step(clock, 0.05)  # the thread sees the first frame
+    assert watchdog.state.ok
     assert jog.jog(5.0, 0.0).insertion_mm_s == 5.0
     assert alarms == []  # the start is no stall
 
 
+def test_no_first_frame_within_the_timeout_is_a_stall(parts):
+    robot, jog, clock, state, alarms, watchdog = parts
+    step(clock, 0.5)  # exactly the timeout since the start: waiting, no alarm
+    assert alarms == [] and watchdog.stalls == 0
+    step(clock, 0.05)
+    assert watchdog.stalls == 1 and alarms[0][0] is True
+    assert "no analysed frame yet" in alarms[0][1] and watchdog.state.frame_age_s is None
+
+
 def test_a_stall_stops_the_robot_names_the_stage_and_clears(parts):
     robot, jog, clock, state, alarms, watchdog = parts
-    state["last"] = clock.t_s
-    watchdog.check()
+    state["last"] = clock.monotonic()
+    assert watchdog.check().ok  # a look of the test's own, while the thread is parked
     jog.jog(8.0, 20.0)
-    clock.t_s += 0.5  # exactly the timeout: still fine
-    assert watchdog.check().ok and jog.state().jog_active
+    step(clock, 0.5)  # exactly the timeout: still fine
+    assert watchdog.state.ok and jog.state().jog_active
     state["stage"] = "analysing frame 812 for 0.6 s"
-    clock.t_s += 0.1
-    verdict = watchdog.check()
+    step(clock, 0.1)  # the watchdog thread catches the stall on its own
+    verdict = watchdog.state
     assert not verdict.ok and verdict.frame_age_s == pytest.approx(0.6)
     assert "analysing frame 812" in verdict.message
     assert not jog.state().jog_active and jog.state().insert_blocked
@@ -71,10 +87,11 @@ def test_a_stall_stops_the_robot_names_the_stage_and_clears(parts):
         jog.jog(1.0, 0.0)
     jog.jog(-1.0, 0.0)  # pulling back is allowed
     assert alarms == [(True, verdict.message)]
-    watchdog.check()
+    step(clock, 0.05)
     assert len(alarms) == 1  # one alarm per stall
-    state["last"] = clock.t_s  # frames flow again
-    assert watchdog.check().ok
+    state["last"] = clock.monotonic()  # frames flow again
+    step(clock, 0.05)
+    assert watchdog.state.ok
     assert alarms[-1][0] is False and not jog.state().insert_blocked
     jog.jog(2.0, 0.0)
     assert watchdog.stalls == 1
