@@ -13,7 +13,7 @@ from lumenforce.devices.protocols import DeviceError, DeviceStatus, RobotLimits,
 from lumenforce.service.config import rig_config_from_dict
 from lumenforce.service.rig_devices import build_devices
 from lumenforce.service.runtime import Runtime, RuntimeSetupError
-from lumenforce.service.twin import DigitalTwin
+from lumenforce.service.twin_rig import make_twin
 from tests.devices.test_ati_cal import cal_xml
 from tests.devices.test_nidaq_ft import FakeTask
 from tests.devices.test_opencv_camera import write_video
@@ -26,7 +26,7 @@ def config(tmp_path, **sections):
 
 def test_all_simulated_are_the_twins_devices(tmp_path) -> None:
     cfg = config(tmp_path)
-    twin = DigitalTwin(cfg)
+    twin = make_twin(cfg)
     devices = build_devices(cfg, twin)
     assert devices.camera is twin.camera and devices.robot is twin.robot
     assert devices.ft_sensor is twin.ft_sensor and devices.problems == []
@@ -40,7 +40,7 @@ def test_opencv_and_nidaqmx_with_a_stand_in_task(tmp_path) -> None:
     cfg = config(tmp_path, camera={"driver": "opencv", "source": str(video)},
                  ft_sensor={"driver": "nidaqmx", "device": "Dev2", "calibration_file": str(cal)})
     task = FakeTask()
-    devices = build_devices(cfg, DigitalTwin(cfg), ft_task_factory=lambda: task)
+    devices = build_devices(cfg, make_twin(cfg), ft_task_factory=lambda: task)
     try:
         assert isinstance(devices.camera, OpencvCamera)
         assert isinstance(devices.ft_sensor, NidaqForceSensor)
@@ -55,7 +55,7 @@ def test_missing_nidaq_driver_gives_an_unavailable_sensor(tmp_path) -> None:
     cal = tmp_path / "FT1.cal"
     cal.write_text(cal_xml())
     cfg = config(tmp_path, ft_sensor={"driver": "nidaqmx", "calibration_file": str(cal)})
-    devices = build_devices(cfg, DigitalTwin(cfg))
+    devices = build_devices(cfg, make_twin(cfg))
     assert isinstance(devices.ft_sensor, UnavailableForceSensor)
     status = devices.ft_sensor.status()
     assert not status.ok and "NI-DAQmx driver is not installed" in status.message
@@ -67,12 +67,12 @@ def test_missing_nidaq_driver_gives_an_unavailable_sensor(tmp_path) -> None:
 def test_bad_ft_config_raises_naming_the_key(tmp_path) -> None:
     cfg = config(tmp_path, ft_sensor={"driver": "nidaqmx"})
     with pytest.raises(DeviceError, match="ft_sensor.calibration_file"):
-        build_devices(cfg, DigitalTwin(cfg))
+        build_devices(cfg, make_twin(cfg))
     bad = tmp_path / "bad.cal"
     bad.write_text("<FTSensor>")
     cfg = config(tmp_path, ft_sensor={"driver": "nidaqmx", "calibration_file": str(bad)})
     with pytest.raises(DeviceError, match="bad.cal: not well-formed"):
-        build_devices(cfg, DigitalTwin(cfg))
+        build_devices(cfg, make_twin(cfg))
 
 
 class ExternalRobot:
@@ -115,7 +115,7 @@ def test_mixed_rig_twin_follows_the_real_robot(tmp_path, monkeypatch) -> None:
     monkeypatch.setattr(dynamixel_robot.DynamixelRobot, "from_config",
                         classmethod(lambda cls, section: robot))
     cfg = config(tmp_path, robot={"driver": "dynamixel"})
-    twin = DigitalTwin(cfg)
+    twin = make_twin(cfg)
     followed = []
     monkeypatch.setattr(twin, "follow", followed.append)
     devices = build_devices(cfg, twin)
@@ -128,7 +128,7 @@ def test_mixed_rig_twin_follows_the_real_robot(tmp_path, monkeypatch) -> None:
 def test_unconnectable_robot_refuses_start(tmp_path) -> None:
     cfg = config(tmp_path, robot={"driver": "dynamixel", "port": str(tmp_path / "ttyNONE")})
     with pytest.raises(DeviceError, match="ttyNONE"):
-        build_devices(cfg, DigitalTwin(cfg))
+        build_devices(cfg, make_twin(cfg))
 
 
 def test_runtime_runs_with_the_ft_sensor_unavailable(tmp_path) -> None:

@@ -66,6 +66,11 @@ class SimulatedCamera:
     def now_s(self) -> float:
         return self._now_s
 
+    @property
+    def frames_due(self) -> int:
+        """How many frames have become due so far (the newest has index frames_due - 1)."""
+        return self._due
+
     def frame_time_s(self, index: int) -> float:
         """Exposure time (s) of frame `index`."""
         return self._start_s + (index + 1) / self._fps

@@ -104,6 +104,7 @@ class FTSensorSection(_Section):
     driver: Literal["simulated", "nidaqmx"] = "simulated"
     device: str = "Dev1"
     calibration_file: Path | None = None
+    calibration_index: int = Field(default=1, ge=1, le=64)  # which <Calibration> of the .cal
     rate_hz: float = Field(default=60.0, gt=0, le=1000)
 
 

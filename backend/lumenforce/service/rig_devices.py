@@ -20,7 +20,7 @@ from lumenforce.devices.protocols import Camera, DeviceError, DeviceValueError, 
 
 if TYPE_CHECKING:
     from lumenforce.service.config import RigConfig
-    from lumenforce.service.twin import DigitalTwin
+    from lumenforce.sim.twin import DigitalTwin
 
 
 @dataclass
@@ -95,8 +95,7 @@ def build_ft_sensor(config: RigConfig, twin: DigitalTwin | None,
         if section.calibration_file is None:
             raise DeviceValueError("ft_sensor.calibration_file",
                                    "the sensor's ATI .cal file is required for driver 'nidaqmx'")
-        index = int(getattr(section, "calibration_index", 1) or 1)
-        calibration = load_cal(section.calibration_file, index)
+        calibration = load_cal(section.calibration_file, section.calibration_index)
         sensor = NidaqForceSensor(section.device, calibration, section.rate_hz,
                                   task_factory=task_factory)
         try:

@@ -32,6 +32,7 @@ from pydantic import ValidationError
 from sqlalchemy import Engine
 
 from lumenforce.analysis.config import (
+    BaseConfig,
     CalibrationConfig,
     GuidewireConfig,
     ModelConfig,
@@ -56,8 +57,9 @@ from lumenforce.service.storage.db import open_database
 from lumenforce.service.storage.errors import StorageError, UploadStorageError
 from lumenforce.service.storage.recorder import Recorder
 from lumenforce.service.storage.store import TrialInfo, TrialStore
-from lumenforce.service.twin import DigitalTwin
+from lumenforce.service.twin_rig import make_twin, twin_trial_config
 from lumenforce.service.watchdog import MonitorWatchdog
+from lumenforce.sim.twin import DigitalTwin
 
 READ_ONLY_SEGMENTATION_KEYS = ("roadmap",)
 FIRST_FRAME_TIMEOUT_S = 10.0  # start-up waits this long for a real camera's first frame
@@ -155,13 +157,15 @@ class Runtime:
             raise RuntimeStateError("the service is already started")
         try:
             self.lock_data_dir()  # before anything in the folder is touched
+            if not self._phantom_camera:
+                self._camera_sections()  # refused before any device is opened
             self._tokens = Tokens.load(self.config.auth, self.data_dir)
             self._engine = open_database(self.config.database_url())
             self._store = TrialStore(self._engine)
             self.interrupted = self._store.mark_interrupted()
             self._recorder = Recorder(self._engine)
             if self.config.uses_twin:
-                self._twin = DigitalTwin(self.config)
+                self._twin = make_twin(self.config)
                 self._twin.start()
             try:
                 self._devices = build_devices(self.config, self._twin)
@@ -392,18 +396,14 @@ class Runtime:
     # -- configuration -----------------------------------------------------------------------
     def _initial_settings(self) -> AnalysisSettings:
         cfg = self.config
-        calibration, base, guidewire = cfg.calibration, cfg.base, cfg.guidewire
-        segmentation = cfg.segmentation
         if self._phantom_camera:  # the twin's scale, base point and wire fill the gaps
-            defaults = self.twin.trial_config()
+            defaults = twin_trial_config(cfg, self.twin)
             calibration, base, guidewire = defaults.calibration, defaults.base, \
                 defaults.guidewire
             segmentation = defaults.segmentation
-        # a real camera: nothing of the twin's phantom fits its frames, the config says it
-        driver = cfg.camera.driver
-        calibration = _required("calibration", calibration, driver, "mm_per_px or a homography")
-        base = _required("base", base, driver, "point_px, the pixel where the wire starts")
-        guidewire = _required("guidewire", guidewire, driver, "the wire's profile, diameter_mm")
+        else:
+            calibration, base, guidewire = self._camera_sections()
+            segmentation = cfg.segmentation
         roadmap_path = cfg.segmentation.roadmap
         if roadmap_path != "first_frame":
             roadmap, roadmap_source = read_image_gray(Path(roadmap_path), "roadmap"), \
@@ -419,6 +419,16 @@ class Runtime:
             calibration_source="config" if cfg.calibration else "twin",
             guidewire_source="config" if cfg.guidewire else "twin",
             roadmap_source=roadmap_source, roadmap_unix_s=time.time())
+
+    def _camera_sections(self) -> tuple[CalibrationConfig, BaseConfig, GuidewireConfig]:
+        """A real camera's [calibration], [base] and [guidewire]: nothing of the twin's phantom
+        fits its frames, so the config must give them (RuntimeSetupError naming the first
+        missing)."""
+        cfg, driver = self.config, self.config.camera.driver
+        return (_required("calibration", cfg.calibration, driver, "mm_per_px or a homography"),
+                _required("base", cfg.base, driver, "point_px, the pixel where the wire starts"),
+                _required("guidewire", cfg.guidewire, driver,
+                          "the wire's profile and diameter_mm"))
 
     def _first_camera_frame(self) -> np.ndarray:
         """The camera's first frame (the loop is not running yet), for roadmap = first_frame."""

@@ -1,16 +1,22 @@
-"""LiveLoop on the twin: frames, F/T and robot messages, recording, CF alarm, device errors."""
+"""LiveLoop on the twin: frames, F/T and robot messages, recording, CF alarm, device errors;
+and on a fake clock: the device worker's rates and the camera's retries, without sleeping."""
 
 import json
+import threading
 import time
 
 import numpy as np
 import pytest
 
-from lumenforce.devices.protocols import DeviceError
+from lumenforce.clock import FakeClock
+from lumenforce.devices import SimulatedRobot
+from lumenforce.devices.protocols import DeviceError, DeviceStatus
 from lumenforce.service.config import rig_config_from_dict
 from lumenforce.service.hub import Hub
 from lumenforce.service.loop import LiveLoop, analyzer_factory
-from lumenforce.service.twin import DigitalTwin
+from lumenforce.service.twin_rig import make_twin, twin_trial_config
+
+CONFIG = rig_config_from_dict({"simulation": {"mm_per_px": 0.2}}, environ={})
 
 
 class FakeRecorder:
@@ -56,8 +62,7 @@ class FlakyCamera:
 
 @pytest.fixture(scope="module")
 def twin():
-    config = rig_config_from_dict({"simulation": {"mm_per_px": 0.2}}, environ={})
-    t = DigitalTwin(config, insertion_mm=150.0)
+    t = make_twin(CONFIG, insertion_mm=150.0)
     yield t
     t.close()
 
@@ -86,8 +91,9 @@ def _cf_alarm(messages: list[dict]) -> bool:
 
 async def test_the_loop_publishes_records_and_raises_the_cf_alarm(twin):
     hub, recorder, calls = Hub(), FakeRecorder(), []
-    loop = LiveLoop(twin.camera, analyzer_factory(twin.trial_config(), twin.roadmap), hub,
-                    recorder, twin.robot.telemetry, twin.ft_sensor, config=twin.config,
+    loop = LiveLoop(twin.camera, analyzer_factory(twin_trial_config(CONFIG, twin), twin.roadmap),
+                    hub,
+                    recorder, twin.robot.telemetry, twin.ft_sensor, config=CONFIG,
                     cf_limit_N=1e-4, on_cf=lambda f, over: calls.append((f, over)),
                     frame_unix_s=twin.camera.captured_unix_s, wall_mm=twin.wall_polylines_mm())
     twin.start()
@@ -129,21 +135,97 @@ async def test_the_loop_publishes_records_and_raises_the_cf_alarm(twin):
     assert stats["errors"] == {}
 
 
-async def test_a_failing_camera_is_reported_and_the_loop_recovers(twin):
-    hub, events = Hub(), []
+class RecordingHub:
+    """A stand-in for the Hub that keeps every message (the Hub keeps only the newest)."""
+
+    clients = 0
+
+    def __init__(self) -> None:
+        self.messages: list[dict] = []
+
+    def publish(self, message: dict) -> None:
+        self.messages.append(message)
+
+    def of(self, kind: str) -> list[dict]:
+        return [m for m in self.messages if m["type"] == kind]
+
+
+class NoFrames:
+    """A camera that never delivers a frame (its wait_frame takes its own, real, time)."""
+
+    fps, size_px = 30.0, (64, 64)
+
+    def __init__(self) -> None:
+        self._never = threading.Event()
+
+    def wait_frame(self, timeout_s):
+        return self._never.wait(timeout_s)
+
+    def grab(self):
+        return None
+
+    def captured_unix_s(self, frame):
+        raise AssertionError("no frame was delivered")
+
+    def status(self):
+        return DeviceStatus("camera", "simulated", True)
+
+
+def test_the_device_worker_keeps_its_rates_on_the_loops_clock():
+    """On a fake clock the robot telemetry goes out once per 1/robot_rate_hz of that clock,
+    the health once per 1/health_rate_hz, and nothing while the clock stands still."""
+    hub, clock = RecordingHub(), FakeClock()
+    robot = SimulatedRobot()
+    loop = LiveLoop(NoFrames(), lambda: pytest.fail("no frame to analyse"), hub, None,
+                    robot.telemetry, None, robot_rate_hz=16.0, health_rate_hz=1.0,
+                    clock=clock)
+    loop.start()
+    try:
+        clock.wait_for_sleepers(1)  # the device worker ran every task once and waits
+        assert (len(hub.of("robot")), len(hub.of("health"))) == (1, 1)
+        for step in range(1, 17):  # 16 periods of 1/16 s: one robot message each
+            clock.advance(0.0625)
+            clock.wait_for_sleepers(1)
+            assert len(hub.of("robot")) == 1 + step
+        assert len(hub.of("health")) == 2  # the second one at 1 s
+        assert loop.stats()["errors"] == {}
+    finally:
+        loop.close()
+    assert not loop.running
+
+
+def test_a_failing_camera_is_reported_and_retried_every_retry_s_of_the_loops_clock(twin):
+    hub, events, clock = RecordingHub(), [], FakeClock()
     camera = FlakyCamera(twin.camera, failures=3)
-    loop = LiveLoop(camera, analyzer_factory(twin.trial_config(), twin.roadmap), hub,
-                    None, twin.robot.telemetry, None, config=twin.config, retry_s=0.1,
-                    on_device_error=lambda name, message: events.append((name, message)))
+    loop = LiveLoop(camera, analyzer_factory(twin_trial_config(CONFIG, twin), twin.roadmap),
+                    hub, None, twin.robot.telemetry, None, config=CONFIG, retry_s=0.125,
+                    on_device_error=lambda name, message: events.append((name, message)),
+                    clock=clock)
     twin.start()
     loop.start()
     try:
-        messages = await _collect_until(hub, lambda out: loop.frames > 5 and any(
-            m["type"] == "alarm" and m["kind"] == "device" and not m["active"] for m in out))
+        # the frame worker waits to retry, the device worker for its next task
+        clock.wait_for_sleepers(2)
+        assert loop.errors["camera"] == 1
+        clock.advance(0.0625)  # half the retry time: no retry
+        clock.wait_for_sleepers(2)
+        assert loop.errors["camera"] == 1
+        clock.advance(0.0625)
+        clock.wait_for_sleepers(2)
+        assert loop.errors["camera"] == 2
+        clock.advance(0.125)
+        clock.wait_for_sleepers(2)
+        assert loop.errors["camera"] == 3 and events == [events[0]]
+        clock.advance(0.125)  # the fourth grab succeeds: frames flow (in the twin's time)
+        deadline = time.monotonic() + 120.0
+        while loop.frames <= 5:
+            assert time.monotonic() < deadline, "no frames within 120 s after recovering"
+            time.sleep(0.02)  # polling with a deadline
     finally:
         loop.close()
         twin.close()
-    alarms = [m for m in messages if m["type"] == "alarm" and m["kind"] == "device"]
+    alarms = [m for m in hub.messages if m["type"] == "alarm" and m["kind"] == "device"]
+    assert len(alarms) == 2  # one on (the same message for every failure), one off
     assert alarms[0]["active"] and "unplugged" in alarms[0]["message"]
     assert alarms[-1]["active"] is False and alarms[-1]["device"] == "camera"
     assert events[0][0] == "camera" and "unplugged" in events[0][1]

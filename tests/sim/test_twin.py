@@ -11,14 +11,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from lumenforce.clock import FakeClock
 from lumenforce.core.profiles import get_profile
 from lumenforce.devices.protocols import Camera, DeviceError, ForceSensor, Robot
-from lumenforce.service.config import rig_config_from_dict
-from lumenforce.service.twin import DigitalTwin, TwinWorkerError
+from lumenforce.devices.twin_devices import TwinWorkerError
 from lumenforce.sim.distance_grid import wire_wall
 from lumenforce.sim.navigation import GuidewireSimulator, SimulationError
+from lumenforce.sim.twin import DigitalTwin
+from lumenforce.sim.twin_engine import TwinSpec
 
-CONFIG = rig_config_from_dict({"simulation": {"mm_per_px": 0.4}}, environ={})
+SPEC = TwinSpec(mm_per_px=0.4)
 SHM_DIR = Path("/dev/shm")
 
 
@@ -53,7 +55,7 @@ def _wait(predicate, timeout_s: float) -> bool:
 
 @pytest.fixture(scope="module")
 def twin():
-    t = DigitalTwin(CONFIG, insertion_mm=60.0)
+    t = DigitalTwin(SPEC, insertion_mm=60.0)
     t.start()
     yield t
     worker = t.status()["worker"]
@@ -66,9 +68,6 @@ def test_devices_implement_the_protocols(twin):
     assert isinstance(twin.camera, Camera)
     assert isinstance(twin.ft_sensor, ForceSensor)
     assert twin.camera.size_px == (540, 960)
-    cfg = twin.trial_config()
-    assert cfg.calibration.mm_per_px == 0.4
-    np.testing.assert_allclose(cfg.base.point_px, twin.base_px())
     # the base point: BASE_OFFSET_MM past the access point along the access, at 0.4 mm/px
     from lumenforce.sim.trial import BASE_OFFSET_MM
     p = twin.phantom
@@ -79,7 +78,7 @@ def test_devices_implement_the_protocols(twin):
     walls = twin.wall_polylines_mm()
     assert len(walls) >= 2
     # the reported walls are the physics' (and the camera's): where it stops the twin's wire
-    radius_mm = 0.5 * get_profile(CONFIG.simulation.profile).case_fields()["diameter_mm"]
+    radius_mm = 0.5 * get_profile(SPEC.profile).case_fields()["diameter_mm"]
     assert np.abs(wire_wall(p, radius_mm).distance(np.vstack(walls))).max() < 1e-3
     worker = twin.status()["worker"]
     assert worker["mode"] == "process" and worker["alive"] and worker["pid"] != os.getpid()
@@ -117,7 +116,7 @@ def test_robot_motion_moves_the_wire_in_real_time(twin):
 
 @pytest.mark.parametrize("in_process", [True, False], ids=["thread", "process"])
 def test_a_simulator_error_stops_the_robot_and_refuses_that_direction(in_process):
-    twin = DigitalTwin(CONFIG, insertion_mm=60.0, in_process=in_process,
+    twin = DigitalTwin(SPEC, insertion_mm=60.0, in_process=in_process,
                        sim_factory=DeadEndSimulator)
     twin.start()
     worker = twin.status()["worker"]
@@ -176,7 +175,7 @@ def test_a_crashed_worker_is_reported_and_restarted(twin):
 def test_a_failed_start_is_reported_clearly():
     before = set(SHM_DIR.glob(f"lumenforce_twin_{os.getpid()}_*"))
     with pytest.raises(TwinWorkerError, match="could not start: SimulationError: dead end"):
-        DigitalTwin(CONFIG, insertion_mm=70.0, sim_factory=DeadEndSimulator)
+        DigitalTwin(SPEC, insertion_mm=70.0, sim_factory=DeadEndSimulator)
     assert set(SHM_DIR.glob(f"lumenforce_twin_{os.getpid()}_*")) == before  # unlinked
 
 
@@ -184,11 +183,10 @@ def test_the_worker_dies_with_its_parent(tmp_path):
     script = tmp_path / "parent.py"
     script.write_text(textwrap.dedent("""
         import os, signal
-        from lumenforce.service.config import rig_config_from_dict
-        from lumenforce.service.twin import DigitalTwin
+        from lumenforce.sim.twin import DigitalTwin
+        from lumenforce.sim.twin_engine import TwinSpec
         if __name__ == "__main__":
-            config = rig_config_from_dict({"simulation": {"mm_per_px": 0.8}}, environ={})
-            twin = DigitalTwin(config)
+            twin = DigitalTwin(TwinSpec(mm_per_px=0.8))
             twin.start()
             worker = twin.status()["worker"]
             print(worker["pid"], worker["shm_name"], flush=True)
@@ -200,3 +198,36 @@ def test_the_worker_dies_with_its_parent(tmp_path):
     pid, shm_name = proc.stdout.split()
     assert _wait(lambda: _gone(int(pid)), 10.0)
     assert _wait(lambda: not (SHM_DIR / shm_name).exists(), 10.0)  # the resource tracker's
+
+
+def test_on_a_fake_clock_the_twin_runs_frame_by_frame():
+    """Every device of the twin on one injected clock: each advance of one frame period makes
+    exactly one frame, the F/T samples of that time and the robot's motion of that time."""
+    clock = FakeClock()
+    spec = TwinSpec(mm_per_px=0.8, fps=10.0, ft_rate_hz=20.0)
+    twin = DigitalTwin(spec, insertion_mm=20.0, in_process=True, clock=clock)
+    twin.start()
+    try:
+        clock.wait_for_sleepers(1)  # the twin thread waits for the first frame time
+        assert not twin.camera.wait_frame(0.0) and twin.camera.grab() is None
+        twin.robot.command_velocity(5.0, 0.0)
+        for k in range(1, 21):  # 2 s of twin time, a frame period at a time
+            clock.advance(0.1)
+            clock.wait_for_sleepers(1)  # it ticked and waits for the next frame
+            assert twin.camera.wait_frame(0.0)
+            frame = twin.camera.grab()
+            assert frame is not None and frame.index == k - 1
+            assert frame.t_s == pytest.approx(0.1 * k)
+            assert twin.camera.captured_unix_s(frame) == pytest.approx(clock.time())
+            assert twin.camera.grab() is None  # one frame per period, handed out once
+        assert twin.now_s() == pytest.approx(2.0)
+        samples = twin.ft_sensor.read()
+        assert [round(s.t_s, 6) for s in samples] == [round(0.05 * k, 6) for k in range(1, 41)]
+        # 5 mm/s after a 0.1 s ramp at 50 mm/s^2: 5 * 2.0 - 0.25 mm, and the wire is there
+        tel = twin.robot.telemetry()
+        assert tel.t_s == pytest.approx(2.0)
+        assert tel.insertion_mm == pytest.approx(20.0 + 9.75, abs=1e-6)
+        assert twin.pose()[0] == pytest.approx(tel.insertion_mm, abs=1e-6)
+        assert twin.status()["tick_errors"] == 0 and twin.status()["ticks"] == 20
+    finally:
+        twin.close()

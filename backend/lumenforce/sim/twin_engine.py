@@ -1,12 +1,13 @@
-"""The digital twin's physics and rendering, in a child process (or, for tests, in-thread).
+"""The digital twin's physics and rendering (a TwinSpec), in a child process or in-thread.
 
 `TwinEngine` owns the GuidewireSimulator and the PhantomCamera: `advance(insertion, rotation)`
 takes up to MAX_SUBSTEPS_PER_TICK steps of <= 0.5 mm / 10 deg towards the (already clamped)
 target pose and `render(out)` draws the frame into a caller's buffer. Both are pure
-Python/numpy and hold the GIL for ~15 ms a frame at 1080p, which is why the service runs them
-in `worker_main` in a spawned process: the twin thread sends ("step", insertion_mm,
-rotation_deg, slot) each frame period and gets a StepReply back (small: the wire polyline and
-numbers); the frame goes into slot `slot` of a shared-memory buffer, never through the pipe.
+Python/numpy and hold the GIL for ~15 ms a frame at 1080p, which is why the twin runs them in
+`worker_main` in a spawned process (sim/twin_link.py): the twin thread sends ("step",
+insertion_mm, rotation_deg, slot) each frame period and gets a StepReply back (small: the wire
+polyline and numbers); the frame goes into slot `slot` of a shared-memory buffer, never through
+the pipe.
 
 The worker ends on ("close",), when the pipe closes or when its parent process is gone, so a
 crashed service never leaves it running.
@@ -19,7 +20,7 @@ import os
 import time
 import traceback
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from multiprocessing.connection import Connection
 from multiprocessing.shared_memory import SharedMemory
 from typing import Any
@@ -28,13 +29,13 @@ import cv2
 import numpy as np
 
 from ..core.profiles import get_profile
-from ..sim.camera_view import PhantomCamera
-from ..sim.distance_grid import smooth_wall_polylines_mm
-from ..sim.navigation import GuidewireSimulator, NavigationSettings, SimulationError, WireState
-from ..sim.phantom import Phantom
-from ..sim.phantom_library import get_phantom
-from ..sim.trial import BASE_OFFSET_MM
-from .config import RigConfig
+from ..devices.protocols import RobotLimits
+from .camera_view import PhantomCamera
+from .distance_grid import smooth_wall_polylines_mm
+from .navigation import GuidewireSimulator, NavigationSettings, SimulationError, WireState
+from .phantom import Phantom
+from .phantom_library import get_phantom
+from .trial import BASE_OFFSET_MM
 
 MAX_SUBSTEPS_PER_TICK = 4  # simulator steps (<= 0.5 mm each) per tick; the rest next tick
 PHANTOM_FRAME_MM = (216.0, 384.0)  # (height, width) of the library phantoms' frame
@@ -46,11 +47,29 @@ SimulatorFactory = Callable[[Phantom, dict[str, Any], NavigationSettings], Guide
 when the twin runs in a worker process (tests inject simulator faults with it)."""
 
 
-def frame_size_px(config: RigConfig) -> tuple[int, int]:
-    """(height, width) px of the twin's camera: [camera] size or the phantom frame at scale."""
-    mm_per_px = float(config.simulation.mm_per_px)
-    return (config.camera.height or round(PHANTOM_FRAME_MM[0] / mm_per_px),
-            config.camera.width or round(PHANTOM_FRAME_MM[1] / mm_per_px))
+@dataclass(frozen=True)
+class TwinSpec:
+    """What the digital twin simulates: the phantom (by name), wire-wall friction mu, the
+    wire's profile, the camera's scale (mm/px), size (height, width px; None: the phantom's
+    frame at that scale) and rate (1/s), the F/T rate (1/s), the robot's limits and the noise
+    seed. Picklable: it is what the worker process is started with."""
+
+    phantom: str = "aortic-arch"
+    mu: float = 0.05
+    profile: str = "stiff-035"
+    mm_per_px: float = 0.2
+    height_px: int | None = None
+    width_px: int | None = None
+    fps: float = 30.0
+    ft_rate_hz: float = 60.0
+    limits: RobotLimits = field(default_factory=RobotLimits)
+    seed: int = 0
+
+    @property
+    def size_px(self) -> tuple[int, int]:
+        """(height, width) px of the twin's camera."""
+        return (self.height_px or round(PHANTOM_FRAME_MM[0] / self.mm_per_px),
+                self.width_px or round(PHANTOM_FRAME_MM[1] / self.mm_per_px))
 
 
 @dataclass(frozen=True)
@@ -75,23 +94,22 @@ def _sign(x: float, eps: float = 1e-9) -> int:
 
 
 class TwinEngine:
-    """Simulator + camera of a RigConfig's twin, starting at (insertion_mm, rotation_deg);
+    """Simulator + camera of a TwinSpec, starting at (insertion_mm, rotation_deg);
     strict=False (a restart): a pose the simulator cannot walk to falls back to no rotation,
     then to the start, and the twin thread steps it on from there."""
 
-    def __init__(self, config: RigConfig, insertion_mm: float = 0.0, rotation_deg: float = 0.0,
+    def __init__(self, spec: TwinSpec, insertion_mm: float = 0.0, rotation_deg: float = 0.0,
                  sim_factory: SimulatorFactory | None = None, *, strict: bool = True) -> None:
-        sim_cfg = config.simulation
-        self.phantom = get_phantom(sim_cfg.phantom)
-        material = get_profile(sim_cfg.profile).case_fields()
+        self.phantom = get_phantom(spec.phantom)
+        material = get_profile(spec.profile).case_fields()
         factory = sim_factory or GuidewireSimulator
-        self.sim = factory(self.phantom, material, NavigationSettings(mu=sim_cfg.mu))
-        self.mm_per_px = float(sim_cfg.mm_per_px)
-        size = frame_size_px(config)
+        self.sim = factory(self.phantom, material, NavigationSettings(mu=spec.mu))
+        self.mm_per_px = float(spec.mm_per_px)
+        size = spec.size_px
         self.view = PhantomCamera(self.phantom, self.mm_per_px, size_px=size,
                                   wire_radius_mm=self.sim.radius_mm)
-        self._rng = np.random.default_rng(sim_cfg.seed)
-        self._roadmap_rng = np.random.default_rng(sim_cfg.seed + 1)
+        self._rng = np.random.default_rng(spec.seed)
+        self._roadmap_rng = np.random.default_rng(spec.seed + 1)
         access = np.asarray(self.phantom.access_point_mm, float)
         direction = np.asarray(self.phantom.access_direction, float)
         self.base_mm = access + BASE_OFFSET_MM * direction
@@ -187,7 +205,7 @@ def _parent_alive(parent_pid: int) -> bool:
     return os.getppid() == parent_pid
 
 
-def worker_main(conn: Connection, config: RigConfig, insertion_mm: float, rotation_deg: float,
+def worker_main(conn: Connection, spec: TwinSpec, insertion_mm: float, rotation_deg: float,
                 shm_name: str, slots: int, sim_factory: SimulatorFactory | None,
                 parent_pid: int, strict: bool = True) -> None:
     """The worker process: builds the engine at the pose, renders it into slot 0, answers
@@ -200,9 +218,9 @@ def worker_main(conn: Connection, config: RigConfig, insertion_mm: float, rotati
     frames: list[np.ndarray] = []
     try:
         try:
-            engine = TwinEngine(config, insertion_mm, rotation_deg, sim_factory, strict=strict)
+            engine = TwinEngine(spec, insertion_mm, rotation_deg, sim_factory, strict=strict)
             shm = SharedMemory(name=shm_name)
-            frames = slot_views(shm, frame_size_px(config), slots)
+            frames = slot_views(shm, spec.size_px, slots)
             render_s = engine.render(frames[0])
         except Exception as exc:
             conn.send(("error", f"{type(exc).__name__}: {exc}"))
