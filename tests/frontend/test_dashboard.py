@@ -280,6 +280,26 @@ def test_a_viewer_cannot_jog(dashboard, service, artifacts):
     assert jog_requests == [], "the viewer's page sent jog requests"
 
 
+def test_the_operator_captures_the_roadmap_and_a_viewer_cannot(dashboard, service):
+    viewer = dashboard("viewer").page
+    assert by_id(viewer, "roadmap-capture").is_disabled()
+    page = dashboard("operator").page
+    button = by_id(page, "roadmap-capture")
+    assert button.is_enabled()
+    captures: list[int] = []
+    page.on("response", lambda r: captures.append(r.status)
+            if r.url.endswith("/api/config/roadmap") and r.request.method == "POST" else None)
+    page.once("dialog", lambda dialog: dialog.dismiss())  # asked first: nothing happens
+    button.click()
+    page.once("dialog", lambda dialog: dialog.accept())
+    button.click()
+    toast = page.locator("#toast")
+    toast.wait_for(state="visible", timeout=20_000)
+    assert "Roadmap captured" in toast.inner_text(), toast.inner_text()
+    assert "960×540 px" in toast.inner_text()  # the twin's camera in these tests
+    assert captures == [200]  # one request: the dismissed dialog sent none
+
+
 def _trial_row(page: Any, trial_id: int) -> Any:
     return page.locator(f'[data-testid="trial-row"][data-trial-id="{trial_id}"]')
 
