@@ -20,7 +20,9 @@ from typing import Any
 import numpy as np
 
 from ..core.fem import solve_case
-from ..core.fem.case import DEFAULT_ELEMENTS
+from ..core.fem.case import DEFAULT_ELEMENTS, parse_case
+from ..core.fem.newton import NewtonSettings
+from ..core.fem.solve import result_dict, solve_parsed
 from ..sim.load_scenes import Scene, vessel_scene
 
 NOISE_MM = 0.02
@@ -46,19 +48,49 @@ def _frames(scene: Scene, kind: str, count: int, seed: int) -> list[dict[str, An
     return frames
 
 
-def _time(frames: list[dict[str, Any]], warm: bool) -> tuple[float, float]:
+def _solver(kernels: str) -> Callable[[dict[str, Any]], dict[str, Any]]:
+    """solve_case (the compiled kernels), or the same steps on the numpy reference kernels."""
+    if kernels == "compiled":
+        return solve_case
+    settings = NewtonSettings(kernels=kernels)
+
+    def solve(case: dict[str, Any]) -> dict[str, Any]:
+        t0 = time.perf_counter()
+        parsed = parse_case(case)
+        model, solution = solve_parsed(parsed, settings=settings)
+        return result_dict(parsed, model, solution, time.perf_counter() - t0)
+    return solve
+
+
+def _time(frames: list[dict[str, Any]], warm: bool, kernels: str = "compiled"
+          ) -> tuple[float, float]:
     """Median seconds and median iterations over the frames (warm: each from the previous)."""
-    previous = solve_case(frames[0])
+    solve = _solver(kernels)
+    previous = solve(frames[0])
     seconds, iterations = [], []
     for case in frames[1:]:
         if warm:
             case = {**case, "initial": previous}
         t0 = time.perf_counter()
-        result = solve_case(case)
+        result = solve(case)
         seconds.append(time.perf_counter() - t0)
         iterations.append(result["iterations"])
         previous = result
     return statistics.median(seconds), statistics.median(iterations)
+
+
+def _warm_pair(frames: list[dict[str, Any]]) -> tuple[float, float]:
+    """Median warm seconds of the compiled and the numpy kernels, each frame solved by both
+    in turn (a shared machine's slow moments then hit both alike)."""
+    solvers = {k: _solver(k) for k in ("compiled", "numpy")}
+    previous = {k: solve(frames[0]) for k, solve in solvers.items()}
+    seconds: dict[str, list[float]] = {k: [] for k in solvers}
+    for case in frames[1:]:
+        for kernels, solve in solvers.items():
+            t0 = time.perf_counter()
+            previous[kernels] = solve({**case, "initial": previous[kernels]})
+            seconds[kernels].append(time.perf_counter() - t0)
+    return statistics.median(seconds["compiled"]), statistics.median(seconds["numpy"])
 
 
 def _reaction_error(result: dict[str, Any], reference: dict[str, Any]) -> float:
@@ -116,6 +148,10 @@ def run_solver_bench(repeats: int = 200, elements: int | None = None,
              f"warm {warm * 1e3:7.3f} ms ({warm_it:.0f} it)   warm/cold {warm / cold:.2f}")
         out[f"{kind}_cold_ms"] = cold * 1e3
         out[f"{kind}_warm_ms"] = warm * 1e3
+    compiled, reference = _warm_pair(_frames(scene, "contacts", repeats + 1, seed=1))
+    out["contacts_warm_numpy_ms"] = reference * 1e3
+    echo(f"  wall contacts warm, numpy reference kernels {reference * 1e3:7.3f} ms vs compiled "
+         f"{compiled * 1e3:7.3f} ms on the same frames, interleaved: {reference / compiled:.2f}x")
     echo("  targets: warm <= 1 ms, cold <= 5 ms (one core)")
     if compare_opensees:
         straight = {k: v for k, v in scene.material.items() if k != "rest_curvature"}

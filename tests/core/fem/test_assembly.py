@@ -20,8 +20,9 @@ def _dense(asm, mats):
     return k
 
 
+@pytest.mark.parametrize("compiled", [False, True], ids=["lapack", "compiled"])
 @pytest.mark.parametrize("definite", [True, False])
-def test_constrained_banded_solve_matches_dense_elimination(definite):
+def test_constrained_banded_solve_matches_dense_elimination(definite, compiled):
     n_nodes = 12
     fixed = np.array([0, 1, 2, 16, 17, 30])
     asm = BandedAssembler(n_nodes, fixed)
@@ -32,7 +33,7 @@ def test_constrained_banded_solve_matches_dense_elimination(definite):
     rng = np.random.default_rng(5)
     rhs = rng.normal(size=(asm.n_dofs, 3))
     values = rng.normal(size=len(fixed))
-    x = asm.solve(asm.band(mats), np.asfortranarray(rhs), values)
+    x = asm.solve(asm.band(mats), np.asfortranarray(rhs), values, compiled=compiled)
     free = asm.free_mask
     for col in range(3):
         known = np.zeros(asm.n_dofs)

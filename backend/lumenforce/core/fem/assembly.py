@@ -12,6 +12,7 @@ import numpy as np
 from scipy.linalg.lapack import dgbsv, dpbsv
 
 from ...errors import ConvergenceError
+from .kernels import band_cholesky_solve
 
 HALF_BAND = 5
 _ROWS = HALF_BAND + 1
@@ -58,11 +59,14 @@ class BandedAssembler:
     def add_diagonal(band: np.ndarray, dofs: np.ndarray, values: np.ndarray) -> None:
         np.add.at(band[0], dofs, values)
 
-    def solve(self, band: np.ndarray, rhs: np.ndarray, fixed_values: np.ndarray) -> np.ndarray:
+    def solve(self, band: np.ndarray, rhs: np.ndarray, fixed_values: np.ndarray, *,
+              compiled: bool = False) -> np.ndarray:
         """Solve K x = rhs[:, j] with x[fixed] = fixed_values (column 0) or 0 (the others).
 
         rhs: (n, m), Fortran order. The fixed DOFs' columns move to the right-hand side and
-        their rows become identity rows; band and rhs are overwritten.
+        their rows become identity rows; band and rhs are overwritten. compiled: the banded
+        Cholesky of kernels.py instead of LAPACK's dpbsv (same factorisation, no per-call
+        overhead); either falls back to banded LU when K is not positive definite.
         """
         if len(self.fixed):
             coupling = band[self._coupling]
@@ -77,7 +81,12 @@ class BandedAssembler:
             lu_band = self._general_band(band)
         else:
             saved = band.copy()
-            _, x, info = dpbsv(band, rhs.copy(order="F"), lower=1, overwrite_ab=1, overwrite_b=1)
+            if compiled:
+                x = rhs.copy(order="F")
+                info = band_cholesky_solve(band, x)
+            else:
+                _, x, info = dpbsv(band, rhs.copy(order="F"), lower=1, overwrite_ab=1,
+                                   overwrite_b=1)
             if info == 0:
                 return x
             lu_band = self._general_band(saved)

@@ -15,12 +15,15 @@ from functools import lru_cache
 import numpy as np
 
 from ...errors import ConvergenceError
-from .assembly import BandedAssembler
+from .assembly import HALF_BAND, BandedAssembler
 from .contact import ContactSet, ContactTerms, WallContact, contact_terms
 from .element import ElementState, element_state, element_tangent
+from .kernels import beam_system, contact_system
 from .mesh import BeamModel
 
 MAX_ROTATION_STEP_RAD = 0.6
+_SIX = np.arange(6)[None, :]
+_NONE = np.zeros(0)
 
 
 @dataclass(frozen=True)
@@ -41,6 +44,7 @@ class NewtonSettings:
     increment_rtol: float = 1e-8
     min_step: float = 1.0 / 1024
     max_total_iterations: int = 400
+    kernels: str = "compiled"  # "compiled" (kernels.py) or "numpy" (the reference)
 
 
 @dataclass
@@ -111,6 +115,12 @@ class NewtonSolver:
             1.0, model.length_mm / float(model.arc0_mm.min()))
         self.history: list[float] = []
         self.iterations = 0
+        if self.settings.kernels not in ("compiled", "numpy"):
+            raise ValueError(f"kernels must be 'compiled' or 'numpy', got "
+                             f"{self.settings.kernels!r}")
+        self.compiled = self.settings.kernels == "compiled"
+        self._contact_sliding = ~self.contacts.held
+        self._no_sliding = np.zeros(len(self.contacts), dtype=bool)
 
     def solve(self, xy: np.ndarray, psi: np.ndarray, multipliers: np.ndarray,
               increments: int | None = None) -> Solution:
@@ -150,7 +160,37 @@ class NewtonSolver:
     def _terms(self, xy, psi, s_contact, slide: bool = True) -> ContactTerms:
         """Contact terms; with slide, each material point first moves to the wire's closest
         point to its wall point (a fixed-point update inside Newton)."""
-        return contact_terms(self.problem.model, xy, psi, self.contacts, s_contact, slide)
+        model, contacts = self.problem.model, self.contacts
+        if not self.compiled:
+            return contact_terms(model, xy, psi, contacts, s_contact, slide)
+        k = len(contacts)
+        gap, element, s_mm, slope = np.empty(k), np.empty(k, np.int64), np.empty(k), np.empty(k)
+        gradient, slide_rows, shift = np.empty((k, 6)), np.empty((k, 6)), np.empty((k, 6))
+        hessian, points = np.empty((k, 2)), np.empty((k, 2))
+        contact_system(model.s_mm, model.arc0_mm, xy, psi, contacts.normals, contacts.points_mm,
+                       np.asarray(s_contact, dtype=float),
+                       self._contact_sliding if slide else self._no_sliding, 8, gap, element,
+                       gradient, hessian, s_mm, points, slide_rows, shift, slope)
+        return ContactTerms(gap, 3 * element[:, None] + _SIX, gradient, hessian, s_mm, points,
+                            slide_rows, shift, slope)
+
+    def _elements(self, xy: np.ndarray, psi: np.ndarray
+                  ) -> tuple[ElementState, np.ndarray, np.ndarray | None]:
+        """The elements' state, the assembled internal forces and (compiled kernels) the
+        assembled tangent band, computed in the same pass."""
+        model, asm = self.problem.model, self.assembler
+        if not self.compiled:
+            el = element_state(model, xy, psi)
+            return el, asm.vector(el.force), None
+        n_el = model.n_elements
+        residual, band = np.empty(asm.n_dofs), np.empty((HALF_BAND + 1, asm.n_dofs))
+        force, moments = np.empty((n_el, 6)), np.empty((n_el, 2))
+        axial, chord, energy = np.empty(n_el), np.empty(n_el), np.empty(n_el)
+        beam_system(xy, psi, model.theta0_rad, model.arc_rest_mm, model.ea_N,
+                    model.bending_stiffness, residual, band, force, axial, moments, chord,
+                    energy)
+        return ElementState(force, axial, moments, chord, energy, _NONE, _NONE, ()), \
+            residual, band
 
     def _iterate(self, state, t, pinned_target, gap_target):
         p, cfg, asm = self.problem, self.settings, self.assembler
@@ -168,8 +208,7 @@ class NewtonSolver:
             self.iterations += 1
             if self.iterations > cfg.max_total_iterations:
                 raise ConvergenceError("Newton iteration budget exhausted", self.history)
-            el = element_state(p.model, xy, psi)
-            residual = asm.vector(el.force)
+            el, residual, band = self._elements(xy, psi)
             if loads is not None:
                 residual -= loads
             unbalance = residual.copy()  # without the contact forces
@@ -198,7 +237,8 @@ class NewtonSolver:
                 residual[fixed] = support
                 self._last = (el, terms, residual)
                 return (xy, psi, lam, s_contact), it
-            band = asm.band(element_tangent(p.model, el))
+            if band is None:
+                band = asm.band(element_tangent(p.model, el))
             if n_c:
                 asm.add_diagonal(band, terms.dofs[:, [2, 5]].ravel(),
                                  (-lam[:, None] * terms.hessian_rot).ravel())
@@ -239,7 +279,7 @@ class NewtonSolver:
             shift[terms.dofs, np.arange(n_c)[:, None]] = lam[:, None] * terms.force_shift
             rhs[:, 1 + n_c:] = shift
         try:
-            sol = asm.solve(band, rhs, fixed_jump)
+            sol = asm.solve(band, rhs, fixed_jump, compiled=self.compiled)
         except ConvergenceError:
             raise _Diverged from None
         y0 = sol[:, 0]
