@@ -28,6 +28,23 @@ function toaster() {
   };
 }
 
+/** How many of the camera's frames are analysed (health.loop), and what limits it when the
+ * analysis falls behind: the newest frame is always the one shown. */
+function showThroughput(el, loop) {
+  if (!loop || loop.loop_fps == null || loop.camera_fps == null) { el.hidden = true; return; }
+  const rate = `analysing ${fixed(loop.loop_fps, 1)} of ${fixed(loop.camera_fps, 0)} FPS`;
+  const behind = loop.keeping_up === false;
+  let text = rate;
+  if (behind) {
+    const why = loop.limited_by === "analysis"
+      ? `the analysis (${fixed(loop.analyze_p50_ms, 0)} ms a frame)` : "the loop (publishing, recording)";
+    text = `Behind the camera: ${rate}, limited by ${why}; the newest frame is shown`;
+  }
+  el.textContent = text;
+  el.classList.toggle("behind", behind);
+  el.hidden = false;
+}
+
 const STALE_S = 1.0;   // data older than this is not live: greyed and alarmed
 
 /** The big maximal-CF readout and its key values, with the age of the frame they come from. */
@@ -200,7 +217,7 @@ function start(token) {
   socket.on("walls", (m) => { live.setWalls(m.wall_mm); wall.setWalls(m.wall_mm); });
   socket.on("cf_map", (m) => wall.setMap(m));
   socket.on("alarm", (m) => { alarms.setAlarm(m); if (m.kind === "cf_limit") pollSafety(); });
-  socket.on("health", (m) => alarms.setHealth(m));
+  socket.on("health", (m) => { alarms.setHealth(m); showThroughput($("throughput"), m.loop); });
   socket.connect();
 
   setInterval(pollSafety, 10_000);

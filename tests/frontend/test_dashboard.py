@@ -497,6 +497,43 @@ def test_frames_that_stop_coming_are_shown_as_not_live(dashboard, service, artif
     assert session.console.errors == []
 
 
+def test_the_analysed_rate_is_shown_and_falling_behind_says_what_limits_it(dashboard, service):
+    """The health messages' loop rate shows beside the live view; when the service reports the
+    analysis behind the camera (here: the health message rewritten on its way, as a slow
+    machine would send it), the page says so, in the warning colour, and what limits it."""
+    state: dict[str, Any] = {"behind": False}
+
+    def route(ws: Any) -> None:
+        server = ws.connect_to_server()
+
+        def from_server(message: Any) -> None:
+            if state["behind"] and isinstance(message, str):
+                data = json.loads(message)
+                if data.get("type") == "health":
+                    data["loop"].update(loop_fps=8.6, camera_fps=30.0, keeping_up=False,
+                                        limited_by="analysis", analyze_p50_ms=104.0)
+                    message = json.dumps(data)
+            ws.send(message)
+
+        server.on_message(from_server)
+
+    session: Session = dashboard("viewer", before_goto=lambda p: p.route_web_socket(
+        re.compile(r"/ws/live"), route))
+    page = session.page
+    shown = by_id(page, "throughput")
+    shown.wait_for(state="visible", timeout=20_000)
+    # the true rate first (this shared machine may itself fall behind the twin's 30 FPS)
+    assert re.search(r"analysing \d+\.\d of \d+ FPS", shown.inner_text()), shown.inner_text()
+    state["behind"] = True
+    page.wait_for_function("() => document.getElementById('throughput')"
+                           ".innerText.includes('8.6 of 30')", timeout=10_000)
+    assert page.evaluate("document.getElementById('throughput').classList.contains('behind')")
+    text = shown.inner_text()
+    assert "Behind the camera: analysing 8.6 of 30 FPS" in text, text
+    assert "limited by the analysis (104 ms a frame)" in text, text
+    assert session.console.errors == []
+
+
 def test_dashboard_screenshot_for_the_readme(dashboard, service, artifacts):
     """A dashboard mid-trial (contacts, charts, the wall map filling), into test-artifacts/;
     with LUMENFORCE_UPDATE_SCREENSHOT=1 also the README's docs/dashboard.png (the test run

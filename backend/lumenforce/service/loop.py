@@ -67,6 +67,26 @@ class _Alarm:
         self.message = ""
 
 
+KEEP_UP_FRACTION = 0.9  # analysing fewer than this share of the camera's frames: falling behind
+
+
+def throughput(loop_fps: float | None, camera_fps: float | None,
+               analyze_p50_ms: float | None) -> dict[str, Any]:
+    """Whether the loop keeps up with the camera, and what limits it when not: the analysis
+    when a frame's median analysis takes most of the camera's frame period, else "loop": the
+    rest of it (publishing, recording, the interpreter shared with the server). The newest
+    frame always wins; this says how many are analysed."""
+    if loop_fps is None or camera_fps is None or camera_fps <= 0:
+        return {"analysed_fraction": None, "keeping_up": None, "limited_by": None}
+    fraction = min(1.0, loop_fps / camera_fps)
+    if fraction >= KEEP_UP_FRACTION:
+        return {"analysed_fraction": fraction, "keeping_up": True, "limited_by": None}
+    period_ms = 1e3 / camera_fps
+    limited = ("analysis" if analyze_p50_ms is not None
+               and analyze_p50_ms >= KEEP_UP_FRACTION * period_ms else "loop")
+    return {"analysed_fraction": fraction, "keeping_up": False, "limited_by": limited}
+
+
 class LiveLoop:
     """The live engine. camera/ft_sensor: device Protocols; analyzer_factory() -> a fresh
     FrameAnalyzer; hub: where messages go; recorder: RecorderLike or None;
@@ -252,6 +272,7 @@ class LiveLoop:
         latency, analyze = list(self._latency_ms), list(self._analyze_ms)
         return {"frames": self.frames, "dropped_frames": self.dropped_frames,
                 "loop_fps": loop_fps, "camera_fps": camera_fps,
+                **throughput(loop_fps, camera_fps, _percentile(analyze, 50)),
                 "latency_p50_ms": _percentile(latency, 50),
                 "latency_p99_ms": _percentile(latency, 99),
                 "analyze_p50_ms": _percentile(analyze, 50),

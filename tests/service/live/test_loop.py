@@ -231,3 +231,16 @@ def test_a_failing_camera_is_reported_and_retried_every_retry_s_of_the_loops_clo
     assert events[0][0] == "camera" and "unplugged" in events[0][1]
     assert events[-1] == ("camera", None)
     assert loop.frames > 5 and loop.errors["camera"] == 3
+
+
+def test_throughput_says_whether_the_loop_keeps_up_and_what_limits_it():
+    from lumenforce.service.loop import throughput
+
+    assert throughput(None, 30.0, 10.0)["keeping_up"] is None  # too early to tell
+    assert throughput(28.0, 30.0, 10.0) == {"analysed_fraction": pytest.approx(28 / 30),
+                                            "keeping_up": True, "limited_by": None}
+    slow = throughput(8.6, 30.0, 104.0)  # a frame's analysis takes three camera periods
+    assert slow["keeping_up"] is False and slow["limited_by"] == "analysis"
+    assert slow["analysed_fraction"] == pytest.approx(8.6 / 30)
+    # analysis well inside the period, yet behind: the rest of the loop limits it
+    assert throughput(15.0, 30.0, 9.0)["limited_by"] == "loop"
