@@ -18,7 +18,6 @@ import numpy as np
 from numba import njit
 
 
-
 @njit(cache=True, nogil=True)
 def beam_system(xy, psi, theta0, arc_rest, ea, kb, residual, band, force, axial, moments,
                 chord, energy):  # pragma: no cover - compiled (tested through the solver)
