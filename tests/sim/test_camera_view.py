@@ -155,4 +155,5 @@ def test_sim_bench_reports_step_and_frame():
     result = run_sim_bench(repeats=2, echo=lines.append, start_mm=60.0)
     assert result["total_ms"] == pytest.approx(result["step_ms"] + result["render_ms"], rel=0.2)
     assert result["frame_period_ms"] == pytest.approx(33.33, abs=0.01)
-    assert len(lines) == 4 and "30 FPS" in lines[-1]
+    assert len(lines) == 5 and "30 FPS" in lines[-2]
+    assert result["blur_ms"] > 0 and "the blur" in lines[-1]

@@ -34,21 +34,25 @@ def run_sim_bench(repeats: int = 30, echo: Callable[[str], None] = print,
         sim.step(start_mm, 0.0)
         rng = np.random.default_rng(0)
         camera.frame(sim.shape_world()[:, 1:3], rng)  # warm-up
-        step_ms, render_ms = [], []
+        step_ms, render_ms, blur_ms = [], [], []
         for k in range(1, repeats + 1):
             t0 = time.perf_counter()
             sim.step(start_mm + k * step_mm, 0.0)
             wire = sim.shape_world()[:, 1:3]
             t1 = time.perf_counter()
-            camera.frame(wire, rng)
+            image = camera.frame(wire, rng)
             t2 = time.perf_counter()
+            cv2.GaussianBlur(image, (5, 5), 0)  # the reference operation, same frame
+            t3 = time.perf_counter()
             step_ms.append(1e3 * (t1 - t0))
             render_ms.append(1e3 * (t2 - t1))
+            blur_ms.append(1e3 * (t3 - t2))
     finally:
         cv2.setNumThreads(threads)
     result = {"step_ms": float(np.median(step_ms)), "render_ms": float(np.median(render_ms)),
               "total_ms": float(np.median(np.add(step_ms, render_ms))),
-              "frame_period_ms": FRAME_PERIOD_MS, "insertion_mm": start_mm + repeats * step_mm}
+              "frame_period_ms": FRAME_PERIOD_MS, "insertion_mm": start_mm + repeats * step_mm,
+              "blur_ms": float(np.median(blur_ms))}
     echo(f"sim bench: aortic-arch, stiff-035, {start_mm:.0f} -> {result['insertion_mm']:.0f} mm "
          f"in {step_mm:g} mm steps, 1080p frames, 1 thread, medians of {repeats}")
     echo(f"  simulator step  {result['step_ms']:7.2f} ms")
@@ -56,4 +60,8 @@ def run_sim_bench(repeats: int = 30, echo: Callable[[str], None] = print,
     verdict = "fits" if result["total_ms"] <= FRAME_PERIOD_MS else "does NOT fit"
     echo(f"  step + frame    {result['total_ms']:7.2f} ms  vs {FRAME_PERIOD_MS:.1f} ms at 30 FPS: "
          f"{verdict} ({result['total_ms'] / FRAME_PERIOD_MS:.0%} of the period)")
+    echo(f"  5x5 blur of the same 1080p frames {result['blur_ms']:.2f} ms (interleaved): step "
+         f"{result['step_ms'] / result['blur_ms']:.1f}x, frame "
+         f"{result['render_ms'] / result['blur_ms']:.1f}x, both "
+         f"{result['total_ms'] / result['blur_ms']:.1f}x the blur")
     return result

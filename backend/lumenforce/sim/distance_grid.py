@@ -17,12 +17,14 @@ from __future__ import annotations
 import weakref
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import cached_property
 
 import cv2
 import numpy as np
 from scipy import ndimage
 from scipy.spatial import cKDTree
 
+from .grid_kernel import bilinear_fields
 from .phantom import Phantom, lumen_mask, signed_distance, wall_polylines_mm
 from .render import densify
 
@@ -54,15 +56,25 @@ class DistanceGrid:
         return lambda field: ndimage.map_coordinates(field, coords, order=1, mode="nearest")
 
     def query(self, points_mm: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Signed distance (k,), unit outward normals (k, 2) and Hessians (k, 2, 2)."""
-        at = self._sampler(points_mm)
-        gx, gy = at(self.gx), at(self.gy)
+        """Signed distance (k,), unit outward normals (k, 2) and Hessians (k, 2, 2): the six
+        fields' bilinear values in one compiled pass (grid_kernel; the same values as
+        map_coordinates, which `distance` uses)."""
+        points = np.ascontiguousarray(points_mm, dtype=float).reshape(-1, 2)
+        values = np.empty((6, len(points)), dtype=np.float32)
+        bilinear_fields(self._stacked, float(self.origin_mm[0]), float(self.origin_mm[1]),
+                        float(self.step_mm), points, values)
+        sd, gx, gy, hxx, hxy, hyy = values
         norm = np.maximum(np.hypot(gx, gy), 1e-9)
         hessian = np.empty((len(gx), 2, 2))
-        hessian[:, 0, 0] = at(self.hxx)
-        hessian[:, 0, 1] = hessian[:, 1, 0] = at(self.hxy)
-        hessian[:, 1, 1] = at(self.hyy)
-        return at(self.sd), np.column_stack([gx / norm, gy / norm]), hessian
+        hessian[:, 0, 0] = hxx
+        hessian[:, 0, 1] = hessian[:, 1, 0] = hxy
+        hessian[:, 1, 1] = hyy
+        return sd, np.column_stack([gx / norm, gy / norm]), hessian
+
+    @cached_property
+    def _stacked(self) -> np.ndarray:
+        """The six fields as one (6, H, W) float32 array, in query's order."""
+        return np.stack([self.sd, self.gx, self.gy, self.hxx, self.hxy, self.hyy])
 
     def distance(self, points_mm: np.ndarray) -> np.ndarray:
         """Signed distance (k,) mm at points (k, 2) mm, exactly as `query` gives it."""

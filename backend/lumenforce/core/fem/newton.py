@@ -70,6 +70,23 @@ def _assembler(n_nodes: int, fixed: tuple[int, ...]) -> BandedAssembler:
     return BandedAssembler(n_nodes, np.array(fixed, dtype=int))
 
 
+def element_system(model: BeamModel, xy: np.ndarray, psi: np.ndarray, asm: BandedAssembler,
+                   compiled: bool = True) -> tuple[ElementState, np.ndarray, np.ndarray | None]:
+    """The elements' state, their internal forces assembled (3n,) and, with the compiled
+    kernels, their tangent assembled into the lower band (6, 3n) in the same pass (None with
+    the numpy reference: asm.band(element_tangent(...)) when it is needed)."""
+    if not compiled:
+        el = element_state(model, xy, psi)
+        return el, asm.vector(el.force), None
+    n_el = model.n_elements
+    residual, band = np.empty(asm.n_dofs), np.empty((HALF_BAND + 1, asm.n_dofs))
+    force, moments = np.empty((n_el, 6)), np.empty((n_el, 2))
+    axial, chord, energy = np.empty(n_el), np.empty(n_el), np.empty(n_el)
+    beam_system(xy, psi, model.theta0_rad, model.arc_rest_mm, model.ea_N,
+                model.bending_stiffness, residual, band, force, axial, moments, chord, energy)
+    return ElementState(force, axial, moments, chord, energy, _NONE, _NONE, ()), residual, band
+
+
 class _Diverged(Exception):
     pass
 
@@ -176,21 +193,7 @@ class NewtonSolver:
 
     def _elements(self, xy: np.ndarray, psi: np.ndarray
                   ) -> tuple[ElementState, np.ndarray, np.ndarray | None]:
-        """The elements' state, the assembled internal forces and (compiled kernels) the
-        assembled tangent band, computed in the same pass."""
-        model, asm = self.problem.model, self.assembler
-        if not self.compiled:
-            el = element_state(model, xy, psi)
-            return el, asm.vector(el.force), None
-        n_el = model.n_elements
-        residual, band = np.empty(asm.n_dofs), np.empty((HALF_BAND + 1, asm.n_dofs))
-        force, moments = np.empty((n_el, 6)), np.empty((n_el, 2))
-        axial, chord, energy = np.empty(n_el), np.empty(n_el), np.empty(n_el)
-        beam_system(xy, psi, model.theta0_rad, model.arc_rest_mm, model.ea_N,
-                    model.bending_stiffness, residual, band, force, axial, moments, chord,
-                    energy)
-        return ElementState(force, axial, moments, chord, energy, _NONE, _NONE, ()), \
-            residual, band
+        return element_system(self.problem.model, xy, psi, self.assembler, self.compiled)
 
     def _iterate(self, state, t, pinned_target, gap_target):
         p, cfg, asm = self.problem, self.settings, self.assembler
