@@ -42,6 +42,7 @@ from lumenforce.analysis.config import (
 )
 from lumenforce.analysis.pipeline import FrameAnalyzer, build_analyzer
 from lumenforce.analysis.video import read_image_gray
+from lumenforce.core.fem.kernels import warm_up
 from lumenforce.devices.protocols import Camera, DeviceError, DeviceStatus, ForceSensor, Robot
 from lumenforce.errors import LumenForceError
 from lumenforce.io.profile_csv import CsvFormatError, read_ei_profile_csv
@@ -183,6 +184,9 @@ class Runtime:
                                             self._jog, loop.set_monitor_alarm,
                                             self._safety.monitor_timeout_s)
             self._monitor.start()
+            # the solver's compiled kernels, from their disk cache or the compiler, while the
+            # camera delivers its first frames (a first compile takes seconds)
+            threading.Thread(target=warm_up, name="lumenforce-warm-up", daemon=True).start()
             self._loop.start()
         except BaseException:
             self.close()

@@ -133,3 +133,11 @@ def test_solves_with_the_compiled_kernels_equal_the_numpy_reference(which):
             assert got["fx_N"] == pytest.approx(want["fx_N"], rel=1e-7, abs=1e-10)
             assert got["fy_N"] == pytest.approx(want["fy_N"], rel=1e-7, abs=1e-10)
     assert compiled["max_stress_MPa"] == pytest.approx(reference["max_stress_MPa"], rel=1e-8)
+
+
+def test_warm_up_compiles_every_kernel():
+    from lumenforce.core.fem import kernels
+
+    kernels.warm_up()
+    for kernel in (kernels.beam_system, kernels.contact_system, kernels.band_cholesky_solve):
+        assert kernel.signatures, kernel  # compiled (or loaded from the cache) for real arrays

@@ -251,3 +251,30 @@ def band_cholesky_solve(band, rhs):  # pragma: no cover - compiled
                 acc -= band[k - i, i] * rhs[k, col]
             rhs[i, col] = acc / band[0, i]
     return 0
+
+
+def warm_up() -> None:
+    """Compile every kernel (or load it from the on-disk cache) on a tiny problem, so that
+    the first frame of a service or a container does not wait for the compiler."""
+    from .contact import ContactSet, WallContact
+    from .mesh import build_model, node_positions
+    from .profile import ArcProfile
+
+    model = build_model(10.0, node_positions(10.0, 4, np.zeros(0)),
+                        ArcProfile.constant(100.0, 10.0), ArcProfile.constant(0.0, 10.0),
+                        1.0e4, None)
+    xy = np.column_stack([model.s_mm, np.zeros(model.n_nodes)])
+    psi = np.zeros(model.n_nodes)
+    n, e = 3 * model.n_nodes, model.n_elements
+    band, residual = np.empty((6, n)), np.empty(n)
+    beam_system(xy, psi, model.theta0_rad, model.arc_rest_mm, model.ea_N,
+                model.bending_stiffness, residual, band, np.empty((e, 6)), np.empty(e),
+                np.empty((e, 2)), np.empty(e), np.empty(e))
+    band[0] += 1.0
+    band_cholesky_solve(band, np.asfortranarray(np.ones((n, 2))))
+    contacts = ContactSet.of((WallContact(np.array([5.0, 0.1]), np.array([0.0, -1.0]), 5.0),))
+    k = 1
+    contact_system(model.s_mm, model.arc0_mm, xy, psi, contacts.normals, contacts.points_mm,
+                   contacts.s_guess_mm, ~contacts.held, 8, np.empty(k), np.empty(k, np.int64),
+                   np.empty((k, 6)), np.empty((k, 2)), np.empty(k), np.empty((k, 2)),
+                   np.empty((k, 6)), np.empty((k, 6)), np.empty(k))
