@@ -76,7 +76,7 @@ def _check_ft(config: RigConfig, echo: Echo) -> bool:
         ok = False
     else:
         try:
-            cal = load_cal(Path(section.calibration_file))
+            cal = load_cal(Path(section.calibration_file), section.calibration_index)
         except LumenForceError as exc:
             echo(f"  FAIL: calibration: {exc}")
             echo("  fix: use the sensor's original .cal file from ATI")

@@ -447,12 +447,13 @@ class Runtime:
             f"\"first_frame\" ({status.message or 'no reason given'}); check camera.source or "
             "give an empty-vessel image as roadmap")
 
-    def _apply(self, settings: AnalysisSettings) -> None:
+    def _apply(self, settings: AnalysisSettings) -> FrameAnalyzer:
         """Build the analyzer of `settings` (raising for unusable ones) and hand it over;
         callers hold _config_lock from reading the present settings to here."""
         analyzer = settings.analyzer()
         self.loop.set_analyzer_factory(_factory(settings, analyzer))
         self._settings = settings
+        return analyzer
 
     def calibration_info(self) -> dict[str, Any]:
         s = self.settings
@@ -561,9 +562,7 @@ class Runtime:
         with self._config_lock:
             settings = replace(self.settings, roadmap=roadmap, roadmap_source=source,
                                roadmap_unix_s=time.time())
-            analyzer = settings.analyzer()
-            self.loop.set_analyzer_factory(_factory(settings, analyzer))
-            self._settings = settings
+            analyzer = self._apply(settings)
             if not self._phantom_camera:
                 self._walls_mm = self._walls_of(analyzer)
                 self.hub.publish(walls_message(self._walls_mm))
