@@ -84,6 +84,10 @@ def _analyse(wire_mm: np.ndarray, walls_mm: list[np.ndarray], frames: int = 3) -
     results = [analyzer.analyze(render_frame(wire_px, walls_px, style, rng), k, k / 30.0)
                for k in range(frames)]
     assert all(r.status == "ok" for r in results), [(r.status, r.message) for r in results]
+    for r in results:  # the stress along the wire, per FEM node, from the solver's moments
+        assert r.stress_MPa is not None and len(r.stress_MPa) == len(r.shape_mm)
+        np.testing.assert_array_equal(r.stress_MPa[:, 0], r.shape_mm[:, 0])
+        assert r.stress_MPa[:, 1].max() == r.max_stress_MPa > 0.0
     return results
 
 

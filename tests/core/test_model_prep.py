@@ -5,8 +5,9 @@ import math
 import numpy as np
 import pytest
 
-from lumenforce.core.fem import solve_case
-from lumenforce.core.fem.frame import BaseFrame
+from lumenforce.core.fem import parse_case
+from lumenforce.core.fem.frame import BaseFrame, beam_result_to_world
+from lumenforce.core.fem.solve import solve_beam
 from lumenforce.core.model_prep import (
     MeasuredContact,
     MeasuredWire,
@@ -56,8 +57,8 @@ def test_forces_come_back_in_the_image_frame_with_normal_and_tangential_parts(ki
     measured = _measured(SCENE, PLACEMENT)
     case, frame, used = build_case(measured, SCENE.material, kind=kind)
     assert used == list(range(len(SCENE.s_mm)))
-    assert case["length_mm"] == pytest.approx(250.0)
-    forces = contact_forces_world(solve_case(case), frame, measured, used, kind=kind)
+    assert case.length_mm == pytest.approx(250.0)
+    forces = contact_forces_world(beam_result_to_world(solve_beam(case), frame), measured, used)
     for got, truth in zip(forces, SCENE.forces_N, strict=True):
         fx, fy = PLACEMENT.vector_to_world(*truth)
         # the base tangent comes from the centerline (as from an image), not from the truth
@@ -80,15 +81,18 @@ def test_shape_error_is_zero_for_the_shape_itself_and_sees_an_offset():
 
 
 def test_contact_deflection_against_the_rest_shape():
-    straight = {"length_mm": 100.0, "contacts": [
-        {"s_mm": 50.0, "x_mm": 48.0, "y_mm": 9.0, "nx": 0.0, "ny": 1.0}]}
-    assert contact_deflections(straight) == pytest.approx([math.hypot(2.0, 9.0)])
+    straight = {"length_mm": 100.0, "ei_profile": [[0, 100.0]], "contacts": [
+        {"s_mm": 50.0, "x_mm": 48.0, "y_mm": 9.0, "nx": 0.0, "ny": 1.0}],
+        "prescribed": [{"s_mm": 80.0, "x_mm": 80.0, "y_mm": -3.0}]}
+    assert contact_deflections(parse_case(straight)) == pytest.approx([math.hypot(2.0, 9.0),
+                                                                       3.0])
     curved = {**straight, "rest_curvature": [[0, 0.01], [100, 0.01]]}  # an arc of radius 100
     a = 0.5
     arc_point = (100 * math.sin(a), 100 * (1 - math.cos(a)))
     curved["contacts"] = [{"s_mm": 50.0, "x_mm": arc_point[0], "y_mm": arc_point[1],
                            "nx": 0.0, "ny": 1.0}]
-    assert contact_deflections(curved)[0] == pytest.approx(0.0, abs=1e-4)
+    del curved["prescribed"]
+    assert contact_deflections(parse_case(curved))[0] == pytest.approx(0.0, abs=1e-4)
 
 
 def test_contacts_on_the_clamp_or_beyond_the_tip_are_left_out():

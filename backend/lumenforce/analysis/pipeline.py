@@ -17,6 +17,7 @@ import numpy as np
 from lumenforce.io.trial_files import CONTACT_COLUMNS, SUSPECT, WITH_FORCES
 
 from ..core.calibration import Calibration
+from ..core.fem.solve import BeamResult
 from ..core.inverse import InverseFit, solve_frame
 from ..core.model_prep import MeasuredContact, MeasuredWire, contact_deflections
 from ..core.profiles import rotated_material
@@ -33,8 +34,10 @@ from .config import CalibrationConfig, GuidewireConfig, ModelConfig, Segmentatio
 class FrameResult:
     """One analysed frame. contacts: dicts with contact_id, s_mm, x_mm, y_mm, fx_N, fy_N, f_N,
     fn_N, ft_N (image mm frame) and point_px; shape_mm: the FEM shape [s, x, y] (image mm
-    frame) or None; status "ok", "suspect" (forces given, but the model misses the measured
-    wire by more than SHAPE_TOLERANCE_MM), "no_wire" or "no_convergence" (message says why)."""
+    frame) or None; stress_MPa: the bending stress along it, (m, 2) rows [s_mm, MPa] per FEM
+    node from the solver's end moments (max_stress_MPa is its maximum), or None; status "ok",
+    "suspect" (forces given, but the model misses the measured wire by more than
+    SHAPE_TOLERANCE_MM), "no_wire" or "no_convergence" (message says why)."""
 
     index: int
     t_s: float
@@ -51,6 +54,7 @@ class FrameResult:
     segmentation: FrameSegmentation | None = None
     shape_mm: np.ndarray | None = None
     message: str = ""
+    stress_MPa: np.ndarray | None = None
 
 
     def frame_row(self) -> dict[str, Any]:
@@ -100,7 +104,7 @@ class FrameAnalyzer:
         self.boundary = boundary
         self.boundary_mm = self.plane.points_to_mm(self.boundary.points_px)
         self.tracker = ContactTracker()
-        self._previous: dict[str, Any] | None = None
+        self._previous: BeamResult | None = None
 
     @property
     def roadmap_has_wire(self) -> bool:
@@ -175,7 +179,8 @@ class FrameAnalyzer:
         result.contacts = contacts
         result.shape_mm = world[:, :3]
         result.max_f_N = max((f["f_N"] for f in contacts), default=0.0)
-        result.max_stress_MPa = float(solved["max_stress_MPa"])
+        result.stress_MPa = solved.stress_MPa
+        result.max_stress_MPa = solved.max_stress_MPa
         result.shape_rmse_mm, result.shape_maxe_mm = fit.rmse_mm, fit.maxe_mm
         if fit.maxe_mm > SHAPE_TOLERANCE_MM:
             result.status = SUSPECT

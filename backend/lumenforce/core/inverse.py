@@ -21,9 +21,17 @@ from typing import Any
 import numpy as np
 
 from ..errors import ConvergenceError
-from .fem import solve_case
-from .fem.frame import result_to_world
-from .model_prep import MeasuredWire, build_case, contact_forces_world, shape_error
+from .fem.case import BeamCase
+from .fem.frame import BaseFrame, beam_result_to_world
+from .fem.solve import BeamResult, solve_beam
+from .model_prep import (
+    MeasuredWire,
+    build_case,
+    contact_forces_world,
+    fit_base_frame,
+    material_case,
+    shape_error,
+)
 
 PLAUSIBLE_RMSE_MM = 2.0  # a model shape farther than this from the measured one is suspect
 TIP_PIN_MM = 0.3  # a held tip that slides farther than this along its wall is pinned there
@@ -31,25 +39,33 @@ TIP_PIN_MM = 0.3  # a held tip that slides farther than this along its wall is p
 
 @dataclass
 class InverseFit:
-    """One inverse solve: the result (base frame), per used contact its force (image frame),
-    the used contacts' indices into the measured ones, which of them were pinned, the model
-    shape [s, x, y] (image frame), the case, the shape errors against the measurement, and
-    how many contacts were released."""
+    """One inverse solve: the solution (base frame: the next frame's warm start), per used
+    contact its force (image frame), the used contacts' indices into the measured ones, which
+    of them were pinned, the model shape [s, x, y, phi] (image frame), the case, the shape
+    errors against the measurement, and how many contacts were released."""
 
-    solved: dict[str, Any]
+    solved: BeamResult
     forces: list[dict[str, float]]
     used: list[int]
     pinned: frozenset[int]
     world_shape: np.ndarray
-    case: dict[str, Any]
+    case: BeamCase
     rmse_mm: float
     maxe_mm: float
     dropped: int
 
 
-def fit_contacts(measured: MeasuredWire, material: dict[str, Any], kind: str = "wall",
-                 start: dict[str, Any] | None = None) -> InverseFit:
-    """One solve from `start` (None: geometric) with the rules of the module docstring."""
+def fit_contacts(measured: MeasuredWire, material: dict[str, Any] | BeamCase,
+                 kind: str = "wall", start: BeamResult | None = None,
+                 frame: BaseFrame | None = None) -> InverseFit:
+    """One solve from `start` (an earlier solution in the base frame; None: geometric) with
+    the rules of the module docstring. material: case fields or their material_case for this
+    wire; frame: the base frame when already fitted to this measurement."""
+    if not isinstance(material, BeamCase):
+        material = material_case(material, measured.length_mm)
+    if frame is None:
+        frame = fit_base_frame(measured.centerline_mm, measured.s_mm,
+                               proximal_mm=measured.proximal_mm)
     keep = list(range(len(measured.contacts)))
     pinned: set[int] = set()
     released: set[int] = set()  # for good: pulling even when pinned, or not a tip
@@ -57,12 +73,14 @@ def fit_contacts(measured: MeasuredWire, material: dict[str, Any], kind: str = "
     while True:
         subset = replace(measured, contacts=tuple(measured.contacts[i] for i in keep))
         local_pins = frozenset(k for k, i in enumerate(keep) if i in pinned)
-        case, frame, used_subset = build_case(subset, material, kind, start, pinned=local_pins)
-        solved = solve_case(case)
-        solved.pop("initial", None)
-        forces = contact_forces_world(solved, frame, subset, used_subset, kind)
+        case, frame, used_subset = build_case(
+            subset, material, kind, None if start is None else start.warm_start(),
+            pinned=local_pins, frame=frame)
+        solved = solve_beam(case)
+        world_result = beam_result_to_world(solved, frame)
+        forces = contact_forces_world(world_result, subset, used_subset)
         used = [keep[i] for i in used_subset]
-        world = np.asarray(result_to_world(solved, frame)["shape"])
+        world = world_result.shape
         start = solved
         pulling = [k for k, f in enumerate(forces) if f["fn_N"] < 0.0]
         if kind == "wall" and pulling:
@@ -88,17 +106,20 @@ def fit_contacts(measured: MeasuredWire, material: dict[str, Any], kind: str = "
 
 
 def solve_frame(measured: MeasuredWire, material: dict[str, Any], kind: str = "wall",
-                previous: dict[str, Any] | None = None) -> InverseFit:
-    """The inverse solve on the physical branch: warm from `previous` when that gives a
-    plausible fit (nothing released, the model shape on the measured one), else from the
-    geometric start; the better of the two otherwise. Raises ConvergenceError when neither
-    converges."""
+                previous: BeamResult | None = None) -> InverseFit:
+    """The inverse solve on the physical branch: warm from `previous` (the last frame's
+    `InverseFit.solved`) when that gives a plausible fit (nothing released, the model shape on
+    the measured one), else from the geometric start; the better of the two otherwise. Raises
+    ConvergenceError when neither converges (CaseError for an invalid material)."""
+    base = material_case(material, measured.length_mm)  # validated once for both starts
+    frame = fit_base_frame(measured.centerline_mm, measured.s_mm,
+                           proximal_mm=measured.proximal_mm)
     starts = [previous, None] if previous is not None else [None]
     best: InverseFit | None = None
     error: ConvergenceError | None = None
     for start in starts:
         try:
-            fit = fit_contacts(measured, material, kind, start)
+            fit = fit_contacts(measured, base, kind, start, frame)
         except ConvergenceError as exc:
             error = exc
             continue

@@ -11,13 +11,15 @@ pinned point.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
 
-from .fem.frame import BaseFrame, case_to_local, result_to_world
+from .fem.case import BeamCase, WarmStart, parse_case
+from .fem.frame import BaseFrame
 from .fem.profile import ArcProfile
+from .fem.solve import BeamResult
 
 MIN_CONTACT_S_MM = 1.0  # a contact closer than this to the base sits on the clamp
 
@@ -85,10 +87,16 @@ def fit_base_frame(centerline_mm: np.ndarray, s_mm: np.ndarray,
     return BaseFrame((float(px[-1]), float(py[-1])), math.atan2(py[-2], px[-2]))
 
 
-def build_case(measured: MeasuredWire, material: dict[str, Any], kind: str = "wall",
-               initial: dict[str, Any] | None = None, fit_mm: float = BASE_FIT_MM,
-               pinned: frozenset[int] = frozenset()
-               ) -> tuple[dict[str, Any], BaseFrame, list[int]]:
+def material_case(material: dict[str, Any], length_mm: float) -> BeamCase:
+    """The material's case fields (profiles, diameter, elements...) validated once, for a wire
+    of length_mm: the BeamCase build_case adds a frame's points to."""
+    return parse_case({**material, "length_mm": length_mm})
+
+
+def build_case(measured: MeasuredWire, material: dict[str, Any] | BeamCase, kind: str = "wall",
+               initial: WarmStart | None = None, fit_mm: float = BASE_FIT_MM,
+               pinned: frozenset[int] = frozenset(), frame: BaseFrame | None = None
+               ) -> tuple[BeamCase, BaseFrame, list[int]]:
     """Solver case (base frame), the frame, and which measured contacts it uses (in order:
     the wall contacts, then the pinned points).
 
@@ -96,57 +104,75 @@ def build_case(measured: MeasuredWire, material: dict[str, Any], kind: str = "wa
     contacts in `pinned` as pinned points; "pinned": both coordinates of each contact's
     material point (the paper's literal boundary conditions). Contacts on the clamp (s below
     MIN_CONTACT_S_MM) or beyond the tip, and second contacts at the same arc length, are left
-    out; `initial` is an earlier result in the base frame (warm start).
+    out; `initial` is an earlier solution in the base frame (warm start). material: case
+    fields, or their material_case for this wire's length (validated once per frame: the
+    points added here are the measurement's own and are not validated again); frame: the
+    base frame when already fitted to this measurement (fit_base_frame).
     """
     if kind not in ("wall", "pinned"):
         raise ValueError(f"contact kind must be 'wall' or 'pinned', got {kind!r}")
-    frame = fit_base_frame(measured.centerline_mm, measured.s_mm, fit_mm, measured.proximal_mm)
     length = measured.length_mm
-    walls: list[tuple[int, dict[str, Any]]] = []
-    points: list[tuple[int, dict[str, Any]]] = []
+    base = material if isinstance(material, BeamCase) else material_case(material, length)
+    if base.length_mm != length:
+        raise ValueError(f"material case for a {base.length_mm} mm wire, measured {length} mm")
+    if frame is None:
+        frame = fit_base_frame(measured.centerline_mm, measured.s_mm, fit_mm,
+                               measured.proximal_mm)
+    walls: list[int] = []
+    points: list[int] = []
     seen: list[float] = []
+    s_of: dict[int, float] = {}
     for i, c in enumerate(measured.contacts):
         s_mm = length if c.at_tip else c.s_mm
         if not MIN_CONTACT_S_MM <= s_mm <= length or any(abs(s_mm - s) < 1e-6 for s in seen):
             continue
         seen.append(s_mm)
-        item: dict[str, Any] = {"s_mm": float(s_mm), "x_mm": float(c.point_mm[0]),
-                                "y_mm": float(c.point_mm[1])}
-        if kind == "pinned" or i in pinned:
-            points.append((i, item))
-            continue
-        item.update(nx=float(c.normal[0]), ny=float(c.normal[1]))
-        if c.at_tip:
-            item["held"] = True
-        walls.append((i, item))
-    world_case: dict[str, Any] = {**material, "length_mm": length}
+        s_of[i] = float(s_mm)
+        (points if kind == "pinned" or i in pinned else walls).append(i)
+    contacts = np.zeros((len(walls), 5))
     if walls:
-        world_case["contacts"] = [item for _, item in walls]
+        contacts[:, 0] = [s_of[i] for i in walls]
+        contacts[:, 1:3] = frame.points_to_local(
+            np.array([measured.contacts[i].point_mm for i in walls], dtype=float))
+        contacts[:, 3:5] = frame.vectors_to_local(
+            np.array([measured.contacts[i].normal for i in walls], dtype=float))
+        contacts[:, 3:] /= np.maximum(np.hypot(contacts[:, 3], contacts[:, 4]), 1e-300)[:, None]
+    prescribed = np.zeros((len(points), 3))
     if points:
-        world_case["prescribed"] = [item for _, item in points]
-    used = [i for i, _ in walls] + [i for i, _ in points]
-    case = case_to_local(world_case, frame)
-    if initial is not None:
-        case["initial"] = initial
-    return case, frame, used
+        prescribed[:, 0] = [s_of[i] for i in points]
+        prescribed[:, 1:3] = frame.points_to_local(
+            np.array([measured.contacts[i].point_mm for i in points], dtype=float))
+    loads = base.loads
+    if len(loads):  # material loads are given in the image frame, as the points
+        loads = np.column_stack([loads[:, 0], frame.vectors_to_local(loads[:, 1:3])])
+    case = replace(base, loads=loads, prescribed=prescribed, contacts=contacts,
+                   contact_held=np.array([measured.contacts[i].at_tip for i in walls], bool),
+                   initial=initial)
+    return case, frame, walls + points
 
 
-def contact_forces_world(result: dict[str, Any], frame: BaseFrame, measured: MeasuredWire,
-                         used: list[int], kind: str = "wall") -> list[dict[str, float]]:
+def contact_forces_world(result: BeamResult, measured: MeasuredWire, used: list[int]
+                         ) -> list[dict[str, float]]:
     """Per used contact, in the image's mm frame: where (s, x, y), the wall's force on the wire
     (fx, fy, f), and its parts along the wall normal (fn, positive pushing into the lumen) and
-    along the wall tangent t = n rotated by +90 degrees (ft)."""
-    world = result_to_world(result, frame)
-    items = (world["contact_forces"] if kind == "wall" else []) + world["reactions"]
+    along the wall tangent t = n rotated by +90 degrees (ft). result: the solve of build_case's
+    case, in the image frame (frame.beam_result_to_world); the pinned points are where they
+    were measured."""
+    n_walls = len(result.contact_s_mm)
+    s_mm = np.concatenate([result.contact_s_mm, result.reaction_s_mm]).tolist()
+    f_N = np.vstack([result.contact_f_N, result.reaction_f_N]).tolist()
+    xy = result.contact_xy_mm.tolist()
+    if len(used) != len(s_mm):
+        raise ValueError(f"{len(used)} used contacts for {len(s_mm)} solved ones")
     out = []
-    for item, i in zip(items, used, strict=True):
+    for k, i in enumerate(used):
         c = measured.contacts[i]
-        n = np.asarray(c.normal, float)
-        fx, fy = item["fx_N"], item["fy_N"]
-        x, y = (item["x_mm"], item["y_mm"]) if "x_mm" in item else tuple(c.point_mm)
-        out.append({"s_mm": float(item["s_mm"]), "x_mm": float(x), "y_mm": float(y),
-                    "fx_N": fx, "fy_N": fy, "f_N": math.hypot(fx, fy),
-                    "fn_N": fx * n[0] + fy * n[1], "ft_N": -fx * n[1] + fy * n[0]})
+        nx, ny = float(c.normal[0]), float(c.normal[1])
+        fx, fy = f_N[k]
+        x, y = xy[k] if k < n_walls else (float(c.point_mm[0]), float(c.point_mm[1]))
+        out.append({"s_mm": s_mm[k], "x_mm": x, "y_mm": y, "fx_N": fx, "fy_N": fy,
+                    "f_N": math.hypot(fx, fy), "fn_N": fx * nx + fy * ny,
+                    "ft_N": -fx * ny + fy * nx})
     return out
 
 
@@ -161,23 +187,22 @@ def shape_error(measured: MeasuredWire, shape_world: np.ndarray) -> tuple[float,
     return float(np.sqrt(np.mean(dist**2))), float(dist.max())
 
 
-def contact_deflections(case: dict[str, Any]) -> np.ndarray:
+def contact_deflections(case: BeamCase) -> np.ndarray:
     """Deflection |P_CP - P_BC| (mm) of each contact of a base-frame case: its measured position
     against the rest position of the same arc length on the unloaded model (Eq. 1-2)."""
-    items = [*(case.get("contacts") or []), *(case.get("prescribed") or [])]
-    if not items:
+    items = np.vstack([case.contacts[:, :3], case.prescribed[:, :3]])
+    if not len(items):
         return np.zeros(0)
-    length = float(case["length_mm"])
-    table = case.get("rest_curvature")
-    curvature = (ArcProfile.constant(0.0, length) if not table
-                 else ArcProfile.from_tip_table(np.asarray(table, float), length))
+    length = case.length_mm
+    table = case.rest_curvature
+    curvature = (ArcProfile.constant(0.0, length) if table is None
+                 else ArcProfile.from_tip_table(table, length))
     grid = np.linspace(0.0, length, 2001)
     angle = curvature.integral(grid)
     ds = np.diff(grid)
     mid = 0.5 * (angle[1:] + angle[:-1])
     rest = np.column_stack([np.concatenate(([0.0], np.cumsum(np.cos(mid) * ds))),
                             np.concatenate(([0.0], np.cumsum(np.sin(mid) * ds)))])
-    s = np.array([c["s_mm"] for c in items])
+    s = items[:, 0]
     at_rest = np.column_stack([np.interp(s, grid, rest[:, 0]), np.interp(s, grid, rest[:, 1])])
-    measured = np.array([[c["x_mm"], c["y_mm"]] for c in items])
-    return np.hypot(*(measured - at_rest).T)
+    return np.hypot(*(items[:, 1:3] - at_rest).T)

@@ -18,7 +18,6 @@ import numpy as np
 
 from lumenforce.io.trial_files import RESULTANT_COLUMNS, ROBOT_COLUMNS, WITH_FORCES
 
-from ..core.fem.profile import ArcProfile
 from ..devices.protocols import FTSample, RobotTelemetry
 from ..values import finite_or_none, plain
 
@@ -48,36 +47,6 @@ def decimate_polyline(points: np.ndarray, step_mm: float) -> np.ndarray:
             keep = keep[:-1]
         keep = np.append(keep, len(p) - 1)
     return p[keep]
-
-
-def bending_stress(shape_mm: np.ndarray, material: dict[str, Any],
-                   rotation_deg: float | None = None) -> np.ndarray:
-    """Bending stress along a model shape: (m, 2) rows [s_mm, MPa] at the interior nodes.
-
-    shape_mm: (n, 3) [s, x, y] nodes of the FEM shape (base first). The moment is
-    M = EI(s) (kappa(s) - kappa0(s)), kappa from the turn of the chords between nodes, kappa0
-    the rest curvature (turned by rotation_deg as the solver does); stress = |M| (d/2) / I with
-    I = pi d^4 / 64 of the outer diameter, the solver's max_stress_MPa formula.
-    """
-    shape = np.asarray(shape_mm, dtype=float)
-    if shape.ndim != 2 or len(shape) < 3:
-        return np.zeros((0, 2))
-    s, xy = shape[:, 0], shape[:, 1:3]
-    length = float(s[-1])
-    chord = np.diff(xy, axis=0)
-    h = np.diff(s)  # arc length between nodes (the chords are a little shorter)
-    angle = np.unwrap(np.arctan2(chord[:, 1], chord[:, 0]))
-    kappa = np.diff(angle) / np.maximum(0.5 * (h[:-1] + h[1:]), 1e-12)
-    s_mid = s[1:-1]
-    ei = ArcProfile.from_tip_table(np.asarray(material["ei_profile"], float), length)(s_mid)
-    table = material.get("rest_curvature")
-    kappa0 = np.zeros_like(s_mid)
-    if table:
-        turn = 1.0 if rotation_deg is None else math.cos(math.radians(rotation_deg))
-        kappa0 = ArcProfile.from_tip_table(np.asarray(table, float), length)(s_mid) * turn
-    d = float(material.get("diameter_mm", 0.89))
-    stress = np.abs(ei * (kappa - kappa0)) * (0.5 * d) / (math.pi * d**4 / 64.0)
-    return np.column_stack([s_mid, stress])
 
 
 def contact_sum(contacts: Sequence[dict[str, Any]]) -> tuple[float, float]:

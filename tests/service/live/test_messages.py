@@ -1,37 +1,63 @@
-"""Message builders: analytic bending stress, decimation, the contact-sum sign, no NaN."""
+"""Message builders: the solver's stress profile against analytic ones, decimation, the
+contact-sum sign, no NaN."""
 
 import json
 import math
 
 import numpy as np
+import pytest
 
 from lumenforce.analysis.pipeline import FrameResult
+from lumenforce.core.fem import parse_case
+from lumenforce.core.fem.solve import solve_beam
 from lumenforce.devices.protocols import FTSample, RobotTelemetry
 from lumenforce.service import messages as msg
 
 
-def test_bending_stress_of_a_circular_arc_is_e_d_over_2r():
-    # a straight wire bent to radius R: M = EI / R, stress = M (d/2) / I
-    radius, ei, d = 40.0, 150.0, 0.89
-    s = np.linspace(0.0, 60.0, 61)
-    shape = np.column_stack([s, radius * np.sin(s / radius), radius * (1 - np.cos(s / radius))])
-    material = {"ei_profile": [[0.0, ei], [500.0, ei]], "diameter_mm": d}
-    out = msg.bending_stress(shape, material)
-    expected = ei / radius * (d / 2) / (math.pi * d**4 / 64)
-    np.testing.assert_allclose(out[:, 1], expected, rtol=1e-3)
-    np.testing.assert_allclose(out[:, 0], s[1:-1])
+def _cantilever(load: dict, **fields) -> tuple[object, np.ndarray]:
+    """The solver's result for a clamped wire under a tip load, and its frame message's
+    stress profile (as the live loop sends FrameResult.stress_MPa)."""
+    case = {"length_mm": 100.0, "ei_profile": [[0.0, 1232.0]], "ea_N": 1e7, "diameter_mm": 0.89,
+            "loads": [load], **fields}
+    solved = solve_beam(parse_case(case))
+    result = FrameResult(0, 0.0, "ok", max_stress_MPa=solved.max_stress_MPa,
+                         stress_MPa=solved.stress_MPa)
+    m = msg.frame_message(result, captured_unix_s=1.0, latency_ms=2.0, centerline_mm=None,
+                          stress=result.stress_MPa, over_limit=False, recording_trial=None)
+    sent = np.array(m["stress_MPa"])
+    np.testing.assert_allclose(sent, solved.stress_MPa, atol=5e-4)  # rounded to 0.001
+    assert m["max_stress_MPa"] == pytest.approx(sent[:, 1].max(), abs=5e-4)
+    return solved, sent
 
 
-def test_rest_curvature_turned_by_rotation_is_subtracted():
-    radius, ei, d = 40.0, 150.0, 0.89
-    s = np.linspace(0.0, 60.0, 61)
-    shape = np.column_stack([s, radius * np.sin(s / radius), radius * (1 - np.cos(s / radius))])
-    material = {"ei_profile": [[0.0, ei], [500.0, ei]], "diameter_mm": d,
-                "rest_curvature": [[0.0, 1 / radius], [500.0, 1 / radius]]}
-    assert np.abs(msg.bending_stress(shape, material, 0.0)[:, 1]).max() < 1e-6  # at rest
-    turned = msg.bending_stress(shape, material, 180.0)[:, 1]  # curls the other way: 2 / R
-    np.testing.assert_allclose(turned, 2 * ei / radius * (d / 2) / (math.pi * d**4 / 64),
-                               rtol=1e-3)
+def test_stress_along_a_cantilever_under_a_tip_load_is_f_times_the_lever_arm():
+    # small deflection (0.3 mm): M(s) = F (L - s), stress = M (d/2) / I, I = pi d^4 / 64
+    force, length, d = 1e-3, 100.0, 0.89
+    solved, _ = _cantilever({"s_mm": length, "fx_N": 0.0, "fy_N": force})
+    s = solved.stress_MPa[:, 0]
+    expected = force * (length - s) * (d / 2) / (math.pi * d**4 / 64)
+    np.testing.assert_allclose(solved.stress_MPa[:, 1], expected, rtol=1e-4,
+                               atol=1e-6 * expected.max())
+    assert solved.max_stress_MPa == pytest.approx(expected[0], rel=1e-4)  # at the clamp
+
+
+def test_stress_of_a_curved_wire_in_large_deflection_is_the_tip_force_moment():
+    # a wire with a rest curvature (radius 40 mm) is unstressed at rest...
+    d, inertia = 0.89, math.pi * 0.89**4 / 64
+    rest = {"rest_curvature": [[0.0, 1 / 40.0]]}
+    unloaded, _ = _cantilever({"s_mm": 100.0, "fx_N": 0.0, "fy_N": 0.0}, **rest)
+    assert np.abs(unloaded.stress_MPa[:, 1]).max() < 1e-6
+    # ...and under a tip force F that bends it by tens of mm, statics on the deformed shape:
+    # M(s) = (P_tip - P(s)) x F, whatever the curvature (to ~2e-5 of the peak: the elements'
+    # bowing term couples their axial force into the nodal moments, O(h^2))
+    fx, fy = 0.1, -0.25
+    solved, _ = _cantilever({"s_mm": 100.0, "fx_N": fx, "fy_N": fy}, **rest)
+    xy = solved.shape[:, 1:3]
+    assert math.dist(xy[-1], unloaded.shape[-1, 1:3]) > 10.0
+    lever = xy[-1] - xy
+    moment = lever[:, 0] * fy - lever[:, 1] * fx
+    np.testing.assert_allclose(solved.stress_MPa[:, 1], np.abs(moment) * (d / 2) / inertia,
+                               rtol=1e-5, atol=5e-5 * solved.max_stress_MPa)
 
 
 def test_decimate_keeps_ends_and_spacing():

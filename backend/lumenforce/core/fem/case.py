@@ -24,10 +24,51 @@ _KEYS = {"length_mm", "elements", "ei_profile", "ea_N", "kga_N", "diameter_mm", 
 
 
 @dataclass(frozen=True)
+class WarmStart:
+    """An earlier solution to start Newton from (warm start): its shape (n, 4) [s_mm, x_mm,
+    y_mm, phi_rad] in the base frame (any mesh or length; checked where it is resampled,
+    `start.warm_state`) and its contact forces (k, 2) [fx_N, fy_N], None when unknown."""
+
+    shape: np.ndarray
+    contact_f_N: np.ndarray | None = None
+
+    @classmethod
+    def of(cls, initial: dict[str, Any]) -> WarmStart:
+        """From an earlier result dict (the contract's "initial"); contact forces that are
+        missing or malformed only cost the multipliers' warm start."""
+        try:
+            shape = np.asarray(initial["shape"], dtype=float)  # list of rows, or (n, 4) array
+        except (KeyError, TypeError, ValueError) as exc:
+            raise CaseError("initial.shape", "must be the 'shape' list [[s, x, y, phi], ...] of "
+                            "an earlier result") from exc
+        forces = initial.get("contact_forces")
+        f_N = None
+        if isinstance(forces, list):
+            try:
+                f_N = np.array([[c["fx_N"], c["fy_N"]] for c in forces],
+                               dtype=float).reshape(-1, 2)
+            except (KeyError, TypeError, ValueError):
+                f_N = None
+            if f_N is not None and not np.all(np.isfinite(f_N)):
+                f_N = None
+        return cls(shape, f_N)
+
+    def multipliers(self, normals: np.ndarray) -> np.ndarray:
+        """Start multipliers for contacts with these unit normals (k, 2): the earlier normal
+        forces when it had as many contacts, else zeros."""
+        f_N = self.contact_f_N
+        if f_N is None or len(f_N) != len(normals):
+            return np.zeros(len(normals))
+        return np.einsum("ij,ij->i", f_N, normals)
+
+
+@dataclass(frozen=True)
 class BeamCase:
     """A validated case. Arrays: loads (k, 3) [s, fx, fy]; prescribed (k, 3) [s, x, y];
     contacts (k, 5) [s_guess, x, y, nx, ny] with unit normals; profiles (k, 2) by tip distance;
-    contact_held (k,): contacts whose touching point is held at s_guess (no sliding)."""
+    contact_held (k,): contacts whose touching point is held at s_guess (no sliding);
+    initial: the warm start, if any. Built by parse_case from a case dict, or directly from
+    arrays the caller trusts (the inverse: `model_prep.build_case`)."""
 
     length_mm: float
     elements: int
@@ -39,7 +80,7 @@ class BeamCase:
     loads: np.ndarray
     prescribed: np.ndarray
     contacts: np.ndarray
-    initial: dict[str, Any] | None
+    initial: WarmStart | None
     contact_held: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
 
 
@@ -214,6 +255,7 @@ def parse_case(case: Any) -> BeamCase:
     initial = case.get("initial")
     if initial is not None and not isinstance(initial, dict):
         raise CaseError("initial", "must be an earlier result object (with 'shape')")
+    warm = None if initial is None else WarmStart.of(initial)
     return BeamCase(
         length_mm=length,
         elements=int(elements),
@@ -226,6 +268,6 @@ def parse_case(case: Any) -> BeamCase:
         loads=_points(case.get("loads"), "loads", ("s_mm", "fx_N", "fy_N"), length),
         prescribed=_points(case.get("prescribed"), "prescribed", ("s_mm", "x_mm", "y_mm"), length),
         contacts=contacts,
-        initial=initial,
+        initial=warm,
         contact_held=held,
     )

@@ -5,10 +5,13 @@ the two, so that the inverse problem is the same for any rigid placement of the 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-from typing import Any
+from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from .solve import BeamResult
 
 
 @dataclass(frozen=True)
@@ -37,6 +40,39 @@ class BaseFrame:
     def vector_to_world(self, vx: float, vy: float) -> tuple[float, float]:
         c, s = self._rot()
         return c * vx - s * vy, s * vx + c * vy
+
+    def points_to_local(self, xy_mm: np.ndarray) -> np.ndarray:
+        """point_to_local of each row of a (k, 2) array."""
+        d = np.asarray(xy_mm, dtype=float).reshape(-1, 2) - np.asarray(self.origin_mm)
+        return self.vectors_to_local(d)
+
+    def vectors_to_local(self, v: np.ndarray) -> np.ndarray:
+        """vector_to_local of each row of a (k, 2) array."""
+        c, s = self._rot()
+        v = np.asarray(v, dtype=float).reshape(-1, 2)
+        return np.column_stack([c * v[:, 0] + s * v[:, 1], -s * v[:, 0] + c * v[:, 1]])
+
+    def points_to_world(self, xy_mm: np.ndarray) -> np.ndarray:
+        """point_to_world of each row of a (k, 2) array."""
+        c, s = self._rot()
+        p = np.asarray(xy_mm, dtype=float).reshape(-1, 2)
+        return np.column_stack([self.origin_mm[0] + c * p[:, 0] - s * p[:, 1],
+                                self.origin_mm[1] + s * p[:, 0] + c * p[:, 1]])
+
+    def vectors_to_world(self, v: np.ndarray) -> np.ndarray:
+        """vector_to_world of each row of a (k, 2) array."""
+        c, s = self._rot()
+        v = np.asarray(v, dtype=float).reshape(-1, 2)
+        return np.column_stack([c * v[:, 0] - s * v[:, 1], s * v[:, 0] + c * v[:, 1]])
+
+    def shape_to_world(self, shape: np.ndarray) -> np.ndarray:
+        """A shape (n, 4) [s, x, y, phi] in the base frame -> world (the angles turned too)."""
+        shape = np.asarray(shape, dtype=float)
+        world = np.empty_like(shape)
+        world[:, 0] = shape[:, 0]
+        world[:, 1:3] = self.points_to_world(shape[:, 1:3])
+        world[:, 3] = shape[:, 3] + self.angle_rad
+        return world
 
 
 def case_to_local(case: dict[str, Any], frame: BaseFrame) -> dict[str, Any]:
@@ -73,11 +109,14 @@ def result_to_world(result: dict[str, Any], frame: BaseFrame) -> dict[str, Any]:
     out["reactions"] = [force(r) for r in result["reactions"]]
     out["contact_forces"] = [force(c) for c in result["contact_forces"]]
     out["base_reaction"] = force(result["base_reaction"])
-    shape = np.asarray(result["shape"], dtype=float)
-    c, s = math.cos(frame.angle_rad), math.sin(frame.angle_rad)
-    world = shape.copy()
-    world[:, 1] = frame.origin_mm[0] + c * shape[:, 1] - s * shape[:, 2]
-    world[:, 2] = frame.origin_mm[1] + s * shape[:, 1] + c * shape[:, 2]
-    world[:, 3] = shape[:, 3] + frame.angle_rad
-    out["shape"] = world.tolist()
+    out["shape"] = frame.shape_to_world(result["shape"]).tolist()
     return out
+
+
+def beam_result_to_world(result: BeamResult, frame: BaseFrame) -> BeamResult:
+    """A typed solver result (base frame) -> world coordinates (result_to_world's arrays)."""
+    return replace(result, contact_xy_mm=frame.points_to_world(result.contact_xy_mm),
+                   contact_f_N=frame.vectors_to_world(result.contact_f_N),
+                   reaction_f_N=frame.vectors_to_world(result.reaction_f_N),
+                   base_f_N=frame.vectors_to_world(result.base_f_N)[0],
+                   shape=frame.shape_to_world(result.shape))

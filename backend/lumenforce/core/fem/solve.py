@@ -1,21 +1,22 @@
-"""solve_case: the public solver entry point (case dict in, result dict out)."""
+"""The solver entry points: solve_beam (a BeamCase in, a typed BeamResult out: the inverse's
+thin path) and solve_case, the public contract (case dict in, result dict out) over it."""
 
 from __future__ import annotations
 
 import math
 import time
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
 
 from ...errors import ConvergenceError
-from .case import BeamCase, parse_case
+from .case import BeamCase, WarmStart, parse_case
 from .contact import WallContact
 from .mesh import BeamModel, build_model, node_positions
 from .newton import NewtonSettings, NewtonSolver, Problem, Solution
 from .profile import ArcProfile
-from .start import geometric_state, rest_state, warm_multipliers, warm_state
+from .start import geometric_state, rest_state, warm_state
 
 REMESH_FRACTION = 0.05  # of the local element: how far a touching point may sit from a node
 
@@ -60,8 +61,8 @@ def solve_parsed(case: BeamCase, *, start: str = "auto", settings: NewtonSetting
         if not len(touch) or _nodes_at(model, touch):
             break
         remeshed = model_for(case, touch)
-        earlier = {"shape": np.column_stack([model.s_mm, solution.xy, solution.psi]),
-                   "contact_forces": _contact_forces(case, solution)}
+        earlier = WarmStart(np.column_stack([model.s_mm, solution.xy, solution.psi]),
+                            _contact_forces_N(case, solution))
         model, solution = _solve_on(replace(case, initial=earlier), remeshed, "warm", settings,
                                     None)
     _check_strain(model, solution)
@@ -90,8 +91,8 @@ def _solve_on(case: BeamCase, model: BeamModel, start: str, settings: NewtonSett
         if kind == "warm":
             if case.initial is None:
                 raise ValueError("start='warm' needs case['initial']")
-            xy, psi = warm_state(model, case.initial)
-            lam0 = warm_multipliers(case.initial, case.contacts[:, 3:5])
+            xy, psi = warm_state(model, {"shape": case.initial.shape})
+            lam0 = case.initial.multipliers(case.contacts[:, 3:5])
         elif kind == "geometric":
             xy, psi = geometric_state(model, measured)
         elif kind == "rest":
@@ -107,16 +108,9 @@ def _solve_on(case: BeamCase, model: BeamModel, start: str, settings: NewtonSett
     raise last_error
 
 
-def _contact_forces(case: BeamCase, sol: Solution) -> list[dict[str, float]]:
-    terms = sol.contact_terms
-    out = []
-    for k, lam in enumerate(sol.multipliers):
-        normal = case.contacts[k, 3:5]
-        fx, fy = float(lam * normal[0]), float(lam * normal[1])
-        out.append({"s_mm": float(terms.s_mm[k]), "x_mm": float(terms.xy_mm[k, 0]),
-                    "y_mm": float(terms.xy_mm[k, 1]), "fx_N": fx, "fy_N": fy,
-                    "f_N": math.hypot(fx, fy)})
-    return out
+def _contact_forces_N(case: BeamCase, sol: Solution) -> np.ndarray:
+    """(k, 2) the walls' forces on the wire: multiplier times the unit wall normal."""
+    return sol.multipliers[:, None] * case.contacts[:, 3:5]
 
 
 MAX_AXIAL_STRAIN = 0.05  # beyond the elastic range of nitinol: the data, not the wire, is wrong
@@ -135,42 +129,120 @@ def _check_strain(model: BeamModel, solution: Solution) -> None:
             "do not fit the wire's length", solution.residual_history)
 
 
+@dataclass(frozen=True)
+class BeamResult:
+    """A solve's result as arrays (the base frame; `frame.beam_result_to_world` moves it).
+    contact_*: per contact in case order, where the wire touches (s, x, y) and the wall's force
+    on the wire; reaction_*: per prescribed point, the support's force on the wire; base_*: the
+    clamp's; shape (n, 4) [s_mm, x_mm, y_mm, phi_rad] per node; internal (e, 4) [s_mid_mm,
+    axial_N, shear_N, moment_Nmm] per element; stress_MPa (n, 2) [s_mm, MPa]: the bending
+    stress per node, |M| (d/2) / I with |M| the largest adjacent element end moment and
+    I = pi d^4 / 64; max_stress_MPa its maximum, at max_stress_s_mm."""
+
+    contact_s_mm: np.ndarray
+    contact_xy_mm: np.ndarray
+    contact_f_N: np.ndarray
+    reaction_s_mm: np.ndarray
+    reaction_f_N: np.ndarray
+    base_f_N: np.ndarray
+    base_m_Nmm: float
+    shape: np.ndarray
+    internal: np.ndarray
+    stress_MPa: np.ndarray
+    max_stress_MPa: float
+    max_stress_s_mm: float
+    strain_energy_Nmm: float
+    iterations: int
+    seconds: float
+
+    def warm_start(self) -> WarmStart:
+        """This solution as the start of a later solve (its shape and contact forces)."""
+        return WarmStart(self.shape, self.contact_f_N)
+
+    def to_dict(self) -> dict[str, Any]:
+        """The contract's result layout (solve_case)."""
+        reactions = []
+        for s, (fx, fy) in zip(self.reaction_s_mm.tolist(), self.reaction_f_N.tolist(),
+                               strict=True):
+            reactions.append({"s_mm": s, "fx_N": fx, "fy_N": fy, "f_N": math.hypot(fx, fy)})
+        contact_forces = []
+        for s, (x, y), (fx, fy) in zip(self.contact_s_mm.tolist(), self.contact_xy_mm.tolist(),
+                                       self.contact_f_N.tolist(), strict=True):
+            contact_forces.append({"s_mm": s, "x_mm": x, "y_mm": y, "fx_N": fx, "fy_N": fy,
+                                   "f_N": math.hypot(fx, fy)})
+        return {
+            "reactions": reactions,
+            "contact_forces": contact_forces,
+            "base_reaction": {"fx_N": float(self.base_f_N[0]), "fy_N": float(self.base_f_N[1]),
+                              "m_Nmm": self.base_m_Nmm},
+            "shape": self.shape.tolist(),
+            "internal": self.internal.tolist(),
+            "max_stress_MPa": self.max_stress_MPa,
+            "max_stress_s_mm": self.max_stress_s_mm,
+            "strain_energy_Nmm": self.strain_energy_Nmm,
+            "iterations": self.iterations,
+            "converged": True,
+            "seconds": self.seconds,
+        }
+
+
+def beam_result(case: BeamCase, model: BeamModel, sol: Solution, seconds: float) -> BeamResult:
+    """The typed result of a solution, in the base frame."""
+    support = sol.support_force
+    pins = np.array([model.node_index(s) for s in case.prescribed[:, 0]], dtype=int)
+    el = sol.elements
+    n = model.n_nodes
+    m_start, m_end = el.moment_Nmm[:, 0], el.moment_Nmm[:, 1]
+    internal = np.empty((n - 1, 4))
+    internal[:, 0] = 0.5 * (model.s_mm[:-1] + model.s_mm[1:])
+    internal[:, 1] = el.axial_N
+    internal[:, 2] = (m_start - m_end) / el.chord_mm
+    internal[:, 3] = 0.5 * (m_start + m_end)
+    # per node the larger end moment of its elements (the base and the tip have one each)
+    node_moment = np.empty(n)
+    node_moment[0] = abs(m_start[0])
+    node_moment[-1] = abs(m_end[-1])
+    np.maximum(np.abs(m_start[1:]), np.abs(m_end[:-1]), out=node_moment[1:-1])
+    j_max = int(np.argmax(node_moment))
+    inertia = math.pi * case.diameter_mm**4 / 64.0
+    stress = np.empty((n, 2))
+    stress[:, 0] = model.s_mm
+    stress[:, 1] = node_moment * case.diameter_mm / 2.0 / inertia
+    shape = np.empty((n, 4))
+    shape[:, 0] = model.s_mm
+    shape[:, 1:3] = sol.xy
+    shape[:, 3] = sol.psi
+    return BeamResult(
+        contact_s_mm=sol.contact_terms.s_mm.copy(),
+        contact_xy_mm=sol.contact_terms.xy_mm.reshape(-1, 2).copy(),
+        contact_f_N=_contact_forces_N(case, sol),
+        reaction_s_mm=case.prescribed[:, 0].copy(),
+        reaction_f_N=support.reshape(-1, 3)[pins, :2],
+        base_f_N=support[:2].copy(),
+        base_m_Nmm=float(support[2]),
+        shape=shape,
+        internal=internal,
+        stress_MPa=stress,
+        max_stress_MPa=float(stress[j_max, 1]),
+        max_stress_s_mm=float(model.s_mm[j_max]),
+        strain_energy_Nmm=float(el.energy_Nmm.sum()),
+        iterations=int(sol.iterations),
+        seconds=seconds,
+    )
+
+
 def result_dict(case: BeamCase, model: BeamModel, sol: Solution, seconds: float
                 ) -> dict[str, Any]:
     """The contract's result layout, in the base frame."""
-    support = sol.support_force
-    reactions = []
-    for s in case.prescribed[:, 0]:
-        j = model.node_index(s)
-        fx, fy = float(support[3 * j]), float(support[3 * j + 1])
-        reactions.append({"s_mm": float(s), "fx_N": fx, "fy_N": fy, "f_N": math.hypot(fx, fy)})
-    contact_forces = _contact_forces(case, sol)
-    el = sol.elements
-    s1, s2 = model.s_mm[:-1], model.s_mm[1:]
-    m_start, m_end = el.moment_Nmm[:, 0], el.moment_Nmm[:, 1]
-    shear = (m_start - m_end) / el.chord_mm
-    internal = np.column_stack([0.5 * (s1 + s2), el.axial_N, shear, 0.5 * (m_start + m_end)])
-    node_moment = np.zeros(model.n_nodes)
-    np.maximum.at(node_moment, np.arange(model.n_elements), np.abs(m_start))
-    np.maximum.at(node_moment, np.arange(1, model.n_nodes), np.abs(m_end))
-    j_max = int(np.argmax(node_moment))
-    inertia = math.pi * case.diameter_mm**4 / 64.0
-    stress = float(node_moment[j_max] * case.diameter_mm / 2.0 / inertia)
-    shape = np.column_stack([model.s_mm, sol.xy, sol.psi])
-    return {
-        "reactions": reactions,
-        "contact_forces": contact_forces,
-        "base_reaction": {"fx_N": float(support[0]), "fy_N": float(support[1]),
-                          "m_Nmm": float(support[2])},
-        "shape": shape.tolist(),
-        "internal": internal.tolist(),
-        "max_stress_MPa": stress,
-        "max_stress_s_mm": float(model.s_mm[j_max]),
-        "strain_energy_Nmm": float(el.energy_Nmm.sum()),
-        "iterations": int(sol.iterations),
-        "converged": True,
-        "seconds": seconds,
-    }
+    return beam_result(case, model, sol, seconds).to_dict()
+
+
+def solve_beam(case: BeamCase) -> BeamResult:
+    """Solve a validated case (solve_parsed) into a typed result: the path of callers that
+    build the BeamCase themselves (the inverse), with no dict on either side."""
+    t0 = time.perf_counter()
+    model, sol = solve_parsed(case)
+    return beam_result(case, model, sol, time.perf_counter() - t0)
 
 
 def solve_case(case: dict[str, Any]) -> dict[str, Any]:
@@ -180,8 +252,6 @@ def solve_case(case: dict[str, Any]) -> dict[str, Any]:
     equilibrium is found; never returns a partial or NaN result.
     """
     t0 = time.perf_counter()
-    parsed = parse_case(case)
-    model, sol = solve_parsed(parsed)
-    result = result_dict(parsed, model, sol, 0.0)
+    result = solve_beam(parse_case(case)).to_dict()
     result["seconds"] = time.perf_counter() - t0
     return result

@@ -153,17 +153,3 @@ def hermite_resample(shape: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, np.n
     xy = h00[:, None] * p0 + h10[:, None] * t0 + h01[:, None] * p1 + h11[:, None] * t1
     psi = (1 - xi) * shape[i, 3] + xi * shape[i + 1, 3]
     return xy, psi
-
-
-def warm_multipliers(initial: dict[str, Any] | None, normals: np.ndarray) -> np.ndarray:
-    """Contact multipliers of an earlier result, when it had the same number of contacts."""
-    lam = np.zeros(len(normals))
-    forces = (initial or {}).get("contact_forces")
-    if isinstance(forces, list) and len(forces) == len(normals):
-        try:
-            f = np.array([[c["fx_N"], c["fy_N"]] for c in forces], dtype=float).reshape(-1, 2)
-        except (KeyError, TypeError, ValueError):
-            return lam
-        if np.all(np.isfinite(f)):
-            lam = np.einsum("ij,ij->i", f, normals)
-    return lam
