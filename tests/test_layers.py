@@ -8,8 +8,8 @@ import lumenforce
 
 ROOT = Path(lumenforce.__file__).parent
 # lowest first; a module may import from its own layer's package and from lower layers
-LAYERS = ("errors", "core", "bounds", "values", "clock", "io", "devices", "sim", "analysis",
-          "service", "bench", "cli")
+LAYERS = ("errors", "core", "bounds", "values", "clock", "workers", "io", "devices", "sim",
+          "analysis", "service", "bench", "cli")
 TOP_LEVEL = {"__init__", "__main__"}
 
 

@@ -141,7 +141,9 @@ class AuthConfig(_Section):
 class LiveConfig(_Section):
     """What the websocket pushes: a downscaled JPEG of the frame at jpeg_rate_hz (0: none),
     jpeg_width_px wide; the centerline decimated to one point per centerline_step_mm; the
-    wall force map in bins of cf_map_bin_mm along the wall."""
+    wall force map in bins of cf_map_bin_mm along the wall. analysis: where frames are
+    analysed, "process" (a worker process, so a solve never holds the interpreter the
+    websockets and REST run in) or "thread" (the live loop's own thread)."""
 
     jpeg_rate_hz: float = Field(default=5.0, ge=0, le=60)
     jpeg_width_px: int = Field(default=640, ge=64, le=3840)
@@ -149,6 +151,7 @@ class LiveConfig(_Section):
     centerline_step_mm: float = Field(default=1.0, ge=0.05, le=50)
     cf_map_bin_mm: float = Field(default=1.0, ge=0.05, le=50)
     cf_map_rate_hz: float = Field(default=2.0, gt=0, le=30)
+    analysis: Literal["process", "thread"] = "process"
 
 
 class RigConfig(_Section):

@@ -31,6 +31,7 @@ from ..values import plain
 from . import messages as msg
 from .config import LiveConfig, RigConfig
 from .hub import Hub
+from .live_analysis import Analysis, AnalyzerView, make_analysis
 
 
 class RecorderLike(Protocol):
@@ -44,14 +45,33 @@ class RecorderLike(Protocol):
     def add_robot(self, trial_id: int, row: dict[str, Any]) -> None: ...
 
 
-def analyzer_factory(config: TrialConfig, roadmap_gray: Callable[[], np.ndarray]
-                     ) -> Callable[[], FrameAnalyzer]:
-    """A factory of FrameAnalyzers for a trial config and a roadmap source (called again when
-    the analysis must restart, e.g. after a roadmap recapture)."""
-    def make() -> FrameAnalyzer:
-        return build_analyzer(roadmap_gray(), config.calibration, config.base.point_px,
+class AnalyzerRecipe:
+    """A picklable FrameAnalyzer factory of a trial config and a roadmap (an image, or a
+    callable giving it; called again when the analysis must restart, e.g. after a roadmap
+    recapture). Pickled (for the analysis process) it carries the roadmap image."""
+
+    def __init__(self, config: TrialConfig,
+                 roadmap_gray: np.ndarray | Callable[[], np.ndarray]) -> None:
+        self.config = config
+        self.roadmap_gray = roadmap_gray
+
+    def roadmap(self) -> np.ndarray:
+        return (self.roadmap_gray() if callable(self.roadmap_gray)
+                else np.asarray(self.roadmap_gray))
+
+    def __call__(self) -> FrameAnalyzer:
+        config = self.config
+        return build_analyzer(self.roadmap(), config.calibration, config.base.point_px,
                               config.guidewire, config.segmentation, config.model)
-    return make
+
+    def __getstate__(self) -> dict[str, Any]:
+        return {"config": self.config, "roadmap_gray": self.roadmap()}
+
+
+def analyzer_factory(config: TrialConfig,
+                     roadmap_gray: np.ndarray | Callable[[], np.ndarray]) -> AnalyzerRecipe:
+    """The FrameAnalyzer factory of a trial config and a roadmap source."""
+    return AnalyzerRecipe(config, roadmap_gray)
 
 
 def _percentile(values: Sequence[float], q: float) -> float | None:
@@ -101,7 +121,9 @@ class LiveLoop:
     wall_mm: the wall polylines of the CF map (default: the analyzer's vessel boundary);
     on_device_error(device, message | None): a device failed (message) or recovered (None);
     mm_per_px: (x, y) scale of the frame for the image message (default from the analyzer);
-    clock: what the loop reads (monotonic and unix s) and waits on, device time aside.
+    clock: what the loop reads (monotonic and unix s) and waits on, device time aside;
+    analysis: where frames are analysed, "process" (a worker process: analyzer_factory must
+    pickle) or "thread" (the frame worker's own); default [live] analysis.
     """
 
     def __init__(self, camera: Camera, analyzer_factory: Callable[[], FrameAnalyzer], hub: Hub,
@@ -117,7 +139,7 @@ class LiveLoop:
                  mm_per_px: tuple[float, float] | None = None,
                  robot_rate_hz: float = 20.0, health_rate_hz: float = 1.0,
                  retry_s: float = 0.5, stats_window: int = 600,
-                 clock: Clock = SYSTEM_CLOCK) -> None:
+                 clock: Clock = SYSTEM_CLOCK, analysis: str | None = None) -> None:
         self._clock = clock
         self.camera = camera
         self.analyzer_factory = analyzer_factory
@@ -138,7 +160,9 @@ class LiveLoop:
         self.retry_s = retry_s
         self._mm_per_px = mm_per_px
         self._walls = None if wall_mm is None else [np.asarray(p, float) for p in wall_mm]
-        self._analyzer: FrameAnalyzer | None = None
+        self.analysis_mode = analysis or self.live.analysis
+        self._analysis: Analysis | None = None
+        self._view: AnalyzerView | None = None  # of the analyzer frames are analysed with
         self._rebuild = threading.Event()
         self._cf_map: WallForceMap | None = None
         self._map_lock = threading.Lock()
@@ -215,6 +239,7 @@ class LiveLoop:
         if any(t.is_alive() for t in self._threads):
             return
         self._stop.clear()
+        self._view = None
         self._threads = [threading.Thread(target=self._frame_worker, name="lumenforce-frames",
                                           daemon=True),
                          threading.Thread(target=self._device_worker,
@@ -228,6 +253,9 @@ class LiveLoop:
         for thread in self._threads:
             thread.join(timeout_s)
         self._threads = []
+        analysis, self._analysis = self._analysis, None
+        if analysis is not None:
+            analysis.close()
 
     @property
     def running(self) -> bool:
@@ -278,7 +306,9 @@ class LiveLoop:
                 "analyze_p50_ms": _percentile(analyze, 50),
                 "analyze_p99_ms": _percentile(analyze, 99),
                 "ft_samples": self.ft_samples, "errors": dict(self.errors),
-                "last_error": self.last_error, "running": self.running}
+                "last_error": self.last_error, "running": self.running,
+                "analysis": self.analysis_mode,
+                "analysis_pid": None if self._analysis is None else self._analysis.pid}
 
     def health(self) -> dict[str, Any]:
         """Stats, every device's status and the recorder's health, for /api/health."""
@@ -334,7 +364,7 @@ class LiveLoop:
                 self._process(frame)
             except Exception as exc:  # a bug in one frame must not stop the loop
                 self._error("analysis", exc)
-                self._analyzer = None  # restart the analysis from a clean state
+                self._view = None  # restart the analysis from a clean state
                 self._clock.wait(self._stop, 0.05)
 
     def frame_after(self, after_unix_s: float, timeout_s: float) -> Frame | None:
@@ -349,17 +379,31 @@ class LiveLoop:
             assert self._last_received is not None
             return self._last_received[0]
 
-    def _analyzer_now(self) -> FrameAnalyzer:
-        if self._rebuild.is_set() or self._analyzer is None:
+    def _analysis_now(self) -> Analysis:
+        """The analysis, with an analyzer of the present factory (built when asked to)."""
+        analysis = self._analysis
+        if analysis is None:  # in the frame worker: a first start may take seconds
+            self._stage = (f"starting the analysis ({self.analysis_mode})",
+                           self._clock.monotonic())
+            analysis = self._analysis = make_analysis(
+                self.analysis_mode, self.live.centerline_step_mm, self._stop)
+            if self._stop.is_set():  # closed meanwhile: nobody else would close it
+                self._analysis = None
+                analysis.close()
+                raise RuntimeError("the live loop was closed while its analysis started")
+        if self._rebuild.is_set() or self._view is None:
             self._rebuild.clear()
-            self._analyzer = self.analyzer_factory()
+            self._stage = ("building the analyzer", self._clock.monotonic())
+            self._view = None
+            view = analysis.rebuild(self.analyzer_factory)
+            self._view = view
             with self._map_lock:
                 if self._cf_map is None or self._walls is None:
                     walls = self._walls
                     self._cf_map = (WallForceMap(walls, self.live.cf_map_bin_mm)
                                     if walls is not None else WallForceMap.from_points(
-                                        self._analyzer.boundary_mm, self.live.cf_map_bin_mm))
-        return self._analyzer
+                                        view.boundary_mm, self.live.cf_map_bin_mm))
+        return analysis
 
     def _rotation(self) -> float | None:
         if self.robot_telemetry_fn is None:
@@ -377,25 +421,21 @@ class LiveLoop:
         with self._received:
             self._last_received = (frame, captured)
             self._received.notify_all()
-        analyzer = self._analyzer_now()
+        analysis = self._analysis_now()
         rotation = self._rotation()
-        result = analyzer.analyze(frame.image, frame.index, frame.t_s, rotation)
+        self._stage = (f"analysing frame {frame.index}", self._clock.monotonic())
+        live = analysis.analyze(frame.image, frame.index, frame.t_s, rotation)
+        result = live.result
         self._last_image = (frame.index, frame.image)
         ok = result.status in WITH_FORCES  # a suspect frame's force still raises the alarm
         over = ok and math.isfinite(result.max_f_N) and result.max_f_N > self.cf_limit_N
-        centerline = None
-        seg = result.segmentation
-        if seg is not None and seg.centerline.found and len(seg.centerline.points_px) >= 2:
-            centerline = msg.decimate_polyline(analyzer.plane.points_to_mm(
-                seg.centerline.points_px), self.live.centerline_step_mm)
-        stress = (msg.bending_stress(result.shape_mm, analyzer.material, rotation)
-                  if ok and result.shape_mm is not None else None)
         trial = self._recording
         latency_ms = 1e3 * (self._clock.time() - captured)
         self._stage = (f"publishing frame {frame.index}", self._clock.monotonic())
         self.hub.publish(msg.frame_message(
-            result, captured_unix_s=captured, latency_ms=latency_ms, centerline_mm=centerline,
-            stress=stress, over_limit=over, recording_trial=trial,
+            result, captured_unix_s=captured, latency_ms=latency_ms,
+            centerline_mm=live.centerline_mm, stress=result.stress_MPa if ok else None,
+            over_limit=over, recording_trial=trial,
             source_frame=frame.index if frame.source_frame is None else frame.source_frame))
         self.last_published_s = self._clock.monotonic()
         self.latest_result = result
@@ -502,17 +542,12 @@ class LiveLoop:
 
     def _send_image(self) -> None:
         last = self._last_image
-        analyzer = self._analyzer
+        view = self._view
         if last is None or (self.hub.clients == 0):
             return
-        scale = self._mm_per_px
-        if scale is None and analyzer is not None:
-            probe = analyzer.plane.points_to_mm(np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]]))
-            scale = (float(np.hypot(*(probe[1] - probe[0]))),
-                     float(np.hypot(*(probe[2] - probe[0]))))
-            origin = (float(probe[0, 0]), float(probe[0, 1]))
-        else:
-            origin = (0.0, 0.0)
+        scale, origin = self._mm_per_px, (0.0, 0.0)
+        if scale is None and view is not None:
+            scale, origin = view.mm_per_px, view.origin_mm
         try:
             self.hub.publish(msg.image_message(last[0], last[1], width_px=self.live.jpeg_width_px,
                                                quality=self.live.jpeg_quality,

@@ -97,14 +97,25 @@ class AnalysisSettings:
                               self.segmentation, self.model)
 
 
-def _factory(settings: AnalysisSettings, built: FrameAnalyzer) -> Callable[[], FrameAnalyzer]:
+class _Factory:
     """analyzer_factory for the loop: the analyzer already built (to validate the settings)
-    first, fresh ones of the same settings when the loop asks again."""
-    pending = [built]
+    first, fresh ones of the same settings when the loop asks again; pickled (for the
+    analysis process) it carries the settings alone."""
 
-    def make() -> FrameAnalyzer:
-        return pending.pop() if pending else settings.analyzer()
-    return make
+    def __init__(self, settings: AnalysisSettings, built: FrameAnalyzer | None) -> None:
+        self.settings = settings
+        self._built = built
+
+    def __call__(self) -> FrameAnalyzer:
+        built, self._built = self._built, None
+        return built if built is not None else self.settings.analyzer()
+
+    def __getstate__(self) -> dict[str, Any]:
+        return {"settings": self.settings, "_built": None}
+
+
+def _factory(settings: AnalysisSettings, built: FrameAnalyzer) -> Callable[[], FrameAnalyzer]:
+    return _Factory(settings, built)
 
 
 Section = TypeVar("Section")
@@ -184,9 +195,12 @@ class Runtime:
                                             self._jog, loop.set_monitor_alarm,
                                             self._safety.monitor_timeout_s)
             self._monitor.start()
-            # the solver's compiled kernels, from their disk cache or the compiler, while the
-            # camera delivers its first frames (a first compile takes seconds)
-            threading.Thread(target=warm_up, name="lumenforce-warm-up", daemon=True).start()
+            if self.config.live.analysis == "thread":
+                # the solver's compiled kernels, from their disk cache or the compiler, while
+                # the camera delivers its first frames (a first compile takes seconds); the
+                # analysis process loads them itself
+                threading.Thread(target=warm_up, name="lumenforce-warm-up",
+                                 daemon=True).start()
             self._loop.start()
         except BaseException:
             self.close()

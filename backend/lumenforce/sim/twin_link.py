@@ -6,11 +6,9 @@ their FRAME_SLOTS frame buffers; a worker that dies or stops answering raises Tw
 
 from __future__ import annotations
 
-import multiprocessing
 import os
 import secrets
 import threading
-import time
 from dataclasses import replace
 from multiprocessing.shared_memory import SharedMemory
 from typing import Any
@@ -18,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from ..devices.twin_devices import TwinWorkerError
+from ..workers import WorkerProcess
 from .twin_engine import SimulatorFactory, StepReply, TwinEngine, TwinSpec, slot_views, worker_main
 
 FRAME_SLOTS = 2  # shared-memory frame buffers: the one handed out + the one being drawn
@@ -70,20 +69,14 @@ class ProcessLink:
             name=f"{SHM_PREFIX}{os.getpid()}_{secrets.token_hex(4)}")
         self.shm_name = self._shm.name
         self.frames: list[np.ndarray] = []
-        self._lock = threading.Lock()
-        self._closed = False
-        ctx = multiprocessing.get_context("spawn")  # never fork: the service has threads
-        self._conn, child = ctx.Pipe()
-        self._process = ctx.Process(
-            target=worker_main, name="lumenforce-twin-worker", daemon=True,
-            args=(child, spec, float(insertion_mm), float(rotation_deg), self.shm_name,
-                  FRAME_SLOTS, sim_factory, os.getpid(), strict))
-        self._started = False
+        self._worker: WorkerProcess | None = None
         try:
-            self._process.start()
-            self._started = True
-            child.close()
-            answer = self._recv(START_TIMEOUT_S, "start-up")
+            # spawned, never forked: the service has threads
+            self._worker = WorkerProcess(
+                "digital twin worker", worker_main,
+                (spec, float(insertion_mm), float(rotation_deg), self.shm_name, FRAME_SLOTS,
+                 sim_factory, os.getpid(), strict), context="spawn", error=TwinWorkerError)
+            answer = self._worker.recv(START_TIMEOUT_S, "start-up")
             if answer[0] != "ready":
                 raise TwinWorkerError(f"the digital twin worker could not start: {answer[1]}")
             self.initial: StepReply = answer[1]
@@ -91,47 +84,19 @@ class ProcessLink:
             self.walls_mm: list[np.ndarray] = answer[3]
             self.frames = slot_views(self._shm, size, FRAME_SLOTS)
         except BaseException:
-            child.close()
             self.close()
             raise
-        self.pid = self._process.pid
+        self.pid = self._worker.pid
 
     @property
     def alive(self) -> bool:
-        return not self._closed and self._process.is_alive()
-
-    def _death(self, what: str) -> str:
-        self._process.join(0.5)
-        code = self._process.exitcode
-        how = ("still running" if code is None else
-               f"killed by signal {-code}" if code < 0 else f"exit code {code}")
-        return (f"the digital twin worker (pid {self._process.pid}) died during the {what} "
-                f"({how})")
-
-    def _recv(self, timeout_s: float, what: str) -> tuple[Any, ...]:
-        deadline = time.monotonic() + timeout_s
-        while True:
-            try:
-                if self._conn.poll(max(0.0, min(0.05, deadline - time.monotonic()))):
-                    answer: tuple[Any, ...] = self._conn.recv()
-                    return answer
-            except (EOFError, OSError) as exc:
-                raise TwinWorkerError(self._death(what)) from exc
-            if not self._process.is_alive():
-                raise TwinWorkerError(self._death(what))
-            if time.monotonic() > deadline:
-                raise TwinWorkerError(f"the digital twin worker (pid {self._process.pid}) did "
-                                      f"not answer the {what} within {timeout_s:g} s")
+        return self._worker is not None and self._worker.alive
 
     def _request(self, message: tuple[Any, ...], what: str) -> tuple[Any, ...]:
-        with self._lock:
-            if self._closed:
-                raise TwinWorkerError(f"the digital twin worker is closed (the {what})")
-            try:
-                self._conn.send(message)
-            except OSError as exc:
-                raise TwinWorkerError(self._death(what)) from exc
-            answer = self._recv(REPLY_TIMEOUT_S, what)
+        worker = self._worker
+        if worker is None:
+            raise TwinWorkerError(f"the digital twin worker is closed (the {what})")
+        answer = worker.request(message, REPLY_TIMEOUT_S, what)
         if answer[0] == "fail":  # a bug in one request, the worker goes on
             raise RuntimeError(f"the digital twin worker failed the {what}: {answer[1]}")
         return answer
@@ -147,33 +112,20 @@ class ProcessLink:
 
     def close(self, timeout_s: float = 2.0) -> None:
         """Ask the worker to end, join it (terminate/kill if it does not), unlink the memory."""
-        with self._lock:
-            if self._closed:
-                return
-            self._closed = True
-            if self._started:
-                try:
-                    if self._process.is_alive():
-                        self._conn.send(("close",))
-                except OSError:
-                    pass
-                self._process.join(timeout_s)
-                for end in (self._process.terminate, self._process.kill):
-                    if self._process.is_alive():
-                        end()
-                        self._process.join(1.0)
-            self._conn.close()
-            self.frames = []
-            shm, self._shm = self._shm, None
-            if shm is not None:
-                try:
-                    shm.close()
-                except BufferError:  # a frame view still referenced: unmapped when freed
-                    pass
-                try:
-                    shm.unlink()
-                except FileNotFoundError:
-                    pass
+        worker, self._worker = self._worker, None
+        if worker is not None:
+            worker.close(timeout_s)
+        self.frames = []
+        shm, self._shm = self._shm, None
+        if shm is not None:
+            try:
+                shm.close()
+            except BufferError:  # a frame view still referenced: unmapped when freed
+                pass
+            try:
+                shm.unlink()
+            except FileNotFoundError:
+                pass
 
 
 Link = LocalLink | ProcessLink

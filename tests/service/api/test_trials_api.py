@@ -100,7 +100,9 @@ def test_summary_matches_the_csvs(service, recorded):
                                  headers=service.auth(Role.viewer)).json()
     assert summary["trial_id"] == trial_id and summary["frames"] == recorded["frames"]
     header, frames = _table(service, trial_id, "frames")
-    cf = _floats(header, frames, "max_f_N")
+    # a suspect frame's force counts in no summary figure (its model missed the wire)
+    status = header.index("status")
+    cf = _floats(header, [r for r in frames if r[status] != "suspect"], "max_f_N")
     if cf:
         assert summary["max_cf_N"] == pytest.approx(max(cf), rel=1e-6, abs=1e-9)
     header_r, resultant = _table(service, trial_id, "resultant")

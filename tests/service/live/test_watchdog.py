@@ -106,7 +106,8 @@ def test_a_stuck_analysis_on_the_service_is_caught_while_the_robot_moves(tmp_pat
 
     from ..api.conftest import make_runtime, wait_monitoring
 
-    runtime = make_runtime(tmp_path)
+    # the stall is patched into this interpreter: the analysis runs in the loop's thread
+    runtime = make_runtime(tmp_path, live={"analysis": "thread"})
     hang, release = threading.Event(), threading.Event()
     real = FrameAnalyzer.analyze
 
