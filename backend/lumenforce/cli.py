@@ -314,18 +314,35 @@ def bench_segment(
     run_segment_bench(repeats=repeats, echo=typer.echo)
 
 
+@bench_app.command("analysis")
+def bench_analysis(
+    repeats: Annotated[int, typer.Option(help="Frames timed (median reported).")] = 50,
+) -> None:
+    """Median whole per-frame analysis of the twin's 1080p frames.
+
+    Segment + measure + solve, warm from frame to frame, one core, with a plain 5x5 blur of
+    the same frames for scale (target: within 4x)."""
+    from .bench.segment import run_analysis_bench
+
+    if repeats < 1:
+        raise UsageFailure("--repeats must be positive")
+    run_analysis_bench(repeats=repeats, echo=typer.echo)
+
+
 @bench_app.command("service")
 def bench_service(
     seconds: Annotated[float, typer.Option(help="Length of each measured window (s).")] = 10.0,
     clients: Annotated[int, typer.Option(help="Websocket clients connected.")] = 20,
-    repeats: Annotated[int, typer.Option(help="Measured windows (medians reported).")] = 3,
+    repeats: Annotated[int, typer.Option(help="Rounds of windows (0, 1 and N clients; "
+                                         "medians reported).")] = 3,
     url: Annotated[str | None, typer.Option(help="ws://.../ws/live?token=... of a running "
                                             "service (default: an in-process twin).")] = None,
 ) -> None:
     """Frame-to-websocket latency of the service.
 
-    p50 and p99 with N clients on the twin at 30 FPS, 1080p, and whether the loop holds the
-    camera rate."""
+    On the twin at 30 FPS, 1080p: the loop rate with no client, p50/p99 with one and with N
+    clients, the ratios (loop with N / with none, p99 with N / with one) and whether the
+    loop holds the camera rate."""
     from .bench.service import run_service_bench
 
     if seconds <= 0 or clients < 1 or repeats < 1:

@@ -17,8 +17,14 @@ from typing import Any
 import cv2
 import numpy as np
 
+from ..analysis.config import CalibrationConfig, GuidewireConfig
+from ..analysis.pipeline import FrameAnalyzer, build_analyzer
 from ..core.segmentation import SegmentationParams, segment_frame, vessel_boundary
+from ..service.config import RigConfig
+from ..service.twin_rig import twin_spec
 from ..sim.render import RenderStyle, offset_walls, render_frame, render_roadmap
+from ..sim.truth import TWIN_CONTACT_DISTANCE_PX
+from ..sim.twin_engine import TwinEngine
 
 BASE_S_PX = 100.0
 
@@ -39,18 +45,91 @@ def bench_scene(wire_length_px: float = 450.0, seed: int = 0) -> dict[str, Any]:
             "frame": render_frame(wire, walls, style, rng), "base_px": base, "wire_px": wire}
 
 
-def _median_ms(fn: Callable[[], object], repeats: int) -> float:
-    fn()
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
+def _interleaved_ms(fns: dict[str, Callable[[], object]], repeats: int) -> dict[str, float]:
+    """Median ms of each function, timed in turn within every repeat (a drift of a shared
+    machine hits them alike)."""
+    for fn in fns.values():
         fn()
-        times.append(time.perf_counter() - t0)
-    return 1e3 * statistics.median(times)
+    times: dict[str, list[float]] = {name: [] for name in fns}
+    for _ in range(repeats):
+        for name, fn in fns.items():
+            t0 = time.perf_counter()
+            fn()
+            times[name].append(time.perf_counter() - t0)
+    return {name: 1e3 * statistics.median(t) for name, t in times.items()}
+
+
+ANALYSIS_TARGET = 4.0  # issue 15: the whole per-frame analysis within 4x the 5x5 blur
+TWIN_FRAMES = 12  # the twin's wire going in 1/3 mm a frame (10 mm/s at 30 FPS), turning
+
+
+def twin_sequence(frames: int = TWIN_FRAMES) -> tuple[FrameAnalyzer, list[np.ndarray]]:
+    """The FrameAnalyzer the live service runs on its twin (default rig) and consecutive
+    1080p frames of the twin's wire moving as the jog moves it, in contact with the wall."""
+    rig = RigConfig()
+    spec = twin_spec(rig)
+    engine = TwinEngine(spec, insertion_mm=150.0)
+    base = engine.base_px()
+    segmentation = rig.segmentation.model_copy(
+        update={"contact_distance_px": TWIN_CONTACT_DISTANCE_PX})
+    analyzer = build_analyzer(engine.roadmap(), CalibrationConfig(mm_per_px=spec.mm_per_px),
+                              base, GuidewireConfig(profile=rig.simulation.profile),
+                              segmentation, rig.model)
+    images = []
+    for k in range(frames):
+        engine.advance(150.0 + k / 3.0, k)
+        image = np.zeros(spec.size_px, np.uint8)
+        engine.render(image)
+        images.append(image)
+    return analyzer, images
+
+
+def run_analysis_bench(repeats: int = 50, echo: Callable[[str], None] = print
+                       ) -> dict[str, Any]:
+    """Median ms of the whole per-frame analysis (FrameAnalyzer.analyze: undistort,
+    segment, measure, inverse solve warm from the previous frame, tracking) on the twin's
+    consecutive frames (played forth and back, so that each follows its neighbour), and of a
+    5x5 blur of the same frames, interleaved, one core."""
+    analyzer, images = twin_sequence()
+    order = images + images[-2:0:-1]
+    threads = cv2.getNumThreads()
+    cv2.setNumThreads(1)
+    times: dict[str, list[float]] = {"analysis": [], "blur": []}
+    statuses: list[str] = []
+    contacts = 0
+    try:
+        for k in range(repeats + len(order)):  # the first pass warms the caches: not timed
+            image = order[k % len(order)]
+            t0 = time.perf_counter()
+            result = analyzer.analyze(image, k, k / 30.0)
+            t1 = time.perf_counter()
+            cv2.GaussianBlur(image, (5, 5), 0)
+            t2 = time.perf_counter()
+            if k >= len(order):
+                times["analysis"].append(t1 - t0)
+                times["blur"].append(t2 - t1)
+                statuses.append(result.status)
+                contacts += len(result.contacts)
+    finally:
+        cv2.setNumThreads(threads)
+    analysis_ms = 1e3 * statistics.median(times["analysis"])
+    blur_ms = 1e3 * statistics.median(times["blur"])
+    out = {"analysis_ms": analysis_ms, "blur_ms": blur_ms, "ratio": analysis_ms / blur_ms,
+           "ok_fraction": statuses.count("ok") / len(statuses),
+           "contacts_per_frame": contacts / len(statuses), "repeats": repeats}
+    echo(f"analysis bench: the twin's 1080p frames, {len(images)} consecutive ones played "
+         f"forth and back, {out['contacts_per_frame']:.1f} contacts a frame, "
+         f"{100 * out['ok_fraction']:.0f} % ok, one core, {repeats} repeats (interleaved)")
+    echo(f"  whole analysis      {analysis_ms:7.2f} ms (median: segment + measure + solve)")
+    echo(f"  GaussianBlur 5x5    {blur_ms:7.2f} ms (median, same frames)")
+    met = "met" if out["ratio"] <= ANALYSIS_TARGET else "NOT met"
+    echo(f"  ratio               {out['ratio']:7.1f} x (target <= {ANALYSIS_TARGET:g}: {met})")
+    return out
 
 
 def run_segment_bench(repeats: int = 50, echo: Callable[[str], None] = print) -> dict[str, Any]:
-    """Median ms of segment_frame and of one 5x5 Gaussian blur of the same frame, one core."""
+    """Median ms of segment_frame and of one 5x5 Gaussian blur of the same frame
+    (interleaved), one core."""
     scene = bench_scene()
     params = SegmentationParams()
     threads = cv2.getNumThreads()
@@ -59,16 +138,19 @@ def run_segment_bench(repeats: int = 50, echo: Callable[[str], None] = print) ->
         boundary = vessel_boundary(scene["roadmap"], params)
         frame, base = scene["frame"], scene["base_px"]
         result = segment_frame(frame, boundary, base, params)
-        segment_ms = _median_ms(lambda: segment_frame(frame, boundary, base, params), repeats)
-        blur_ms = _median_ms(lambda: cv2.GaussianBlur(frame, (5, 5), 0), repeats)
+        ms = _interleaved_ms({
+            "segment": lambda: segment_frame(frame, boundary, base, params),
+            "blur": lambda: cv2.GaussianBlur(frame, (5, 5), 0)}, repeats)
     finally:
         cv2.setNumThreads(threads)
+    segment_ms, blur_ms = ms["segment"], ms["blur"]
     h, w = frame.shape
     out = {"segment_ms": segment_ms, "blur_ms": blur_ms, "ratio": segment_ms / blur_ms,
            "status": result.status, "wire_length_px": result.centerline.length_px,
            "contacts": len(result.contacts), "frame_px": (h, w), "repeats": repeats}
     echo(f"segment bench: {w}x{h} frame, {out['wire_length_px']:.0f} px wire tracked, "
-         f"{out['contacts']} contacts, status {out['status']}, one core, {repeats} repeats")
+         f"{out['contacts']} contacts, status {out['status']}, one core, {repeats} repeats "
+         "(interleaved)")
     echo(f"  segment_frame       {segment_ms:7.2f} ms (median)")
     echo(f"  GaussianBlur 5x5    {blur_ms:7.2f} ms (median, same frame)")
     echo(f"  ratio               {out['ratio']:7.1f} x")

@@ -15,4 +15,14 @@ def test_the_service_bench_measures_latency_and_rates():
     # be slow, and the camera's rate comes from frame times, 30 up to the last bit)
     assert 0 < result["p50_ms"] <= result["p99_ms"] and math.isfinite(result["p99_ms"])
     assert result["loop_fps"] > 0 and result["camera_fps"] == pytest.approx(30.0)
-    assert any("median of 1" in line for line in lines)
+    # windows without a client, with one and with N, and the ratios the targets are on
+    assert sorted(result["by_clients"]) == [0, 1, 2]
+    assert result["by_clients"][0]["deliveries"] == 0 and result["by_clients"][0]["loop_fps"] > 0
+    assert result["by_clients"][1]["deliveries"] > 0
+    assert result["loop_ratio"] == pytest.approx(
+        result["loop_fps"] / result["by_clients"][0]["loop_fps"])
+    assert result["p99_ratio"] == pytest.approx(
+        result["p99_ms"] / result["by_clients"][1]["p99_ms"])
+    assert result["blur_ms"] > 0
+    assert any("median of 1,  2 clients" in line for line in lines)
+    assert any(line.startswith("ratios:") for line in lines)
