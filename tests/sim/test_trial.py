@@ -5,7 +5,9 @@ import csv
 import json
 import subprocess
 import sys
+import time
 
+import av
 import cv2
 import numpy as np
 import pytest
@@ -13,6 +15,9 @@ import pytest
 from lumenforce.analysis.compare import compare_contacts, read_contacts
 from lumenforce.analysis.config import load_trial_config
 from lumenforce.io.trial_files import CONTACT_COLUMNS
+
+ANALYSES = {"analysis": "video.mp4", "analysis_lossless": "video_lossless.mkv"}
+ANALYZE_TIMEOUT_S = 900
 
 
 @pytest.fixture(scope="module")
@@ -25,25 +30,60 @@ def trial(tmp_path_factory):
     return out
 
 
-def _analyze(trial, video: str, out: str) -> dict:
-    proc = subprocess.run([sys.executable, "-m", "lumenforce", "analyze",
-                           str(trial / video), "--config", str(trial / "trial.toml"),
-                           "--out", str(trial / out)],
-                          capture_output=True, text=True, timeout=900)
-    assert proc.returncode == 0, proc.stderr
-    return json.loads((trial / out / "summary.json").read_text())
+class _Analyses:
+    """`lumenforce analyze` of both videos, started together (the two run side by side, one
+    per core); summary(out) waits for that one only (within ANALYZE_TIMEOUT_S of its start)."""
+
+    def __init__(self, trial) -> None:
+        self.trial = trial
+        self._procs: dict[str, tuple[subprocess.Popen, float]] = {}
+        for out, video in ANALYSES.items():
+            with (trial / f"{out}.stderr").open("w") as stderr:  # a file: no pipe fills up
+                proc = subprocess.Popen([sys.executable, "-m", "lumenforce", "analyze",
+                                         str(trial / video), "--config",
+                                         str(trial / "trial.toml"), "--out", str(trial / out)],
+                                        stdout=subprocess.DEVNULL, stderr=stderr)
+            self._procs[out] = (proc, time.monotonic() + ANALYZE_TIMEOUT_S)
+
+    def summary(self, out: str) -> dict:
+        proc, deadline = self._procs[out]
+        try:
+            returncode = proc.wait(timeout=max(0.0, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+            raise
+        assert returncode == 0, (self.trial / f"{out}.stderr").read_text()
+        return json.loads((self.trial / out / "summary.json").read_text())
+
+    def stop(self) -> None:
+        for proc, _ in self._procs.values():
+            if proc.poll() is None:
+                proc.kill()
+            proc.wait()
+
+
+@pytest.fixture(scope="module")
+def analyses(trial):
+    running = _Analyses(trial)
+    yield running
+    running.stop()
+
+
+def _frame_count(path) -> int:
+    """The frames stored in a video: its packets, counted without decoding them (exact for
+    both containers; the analyses decode every frame of both, and their frame counts are
+    checked against the truth below)."""
+    with av.open(str(path)) as container:
+        stream = container.streams.video[0]
+        return sum(1 for packet in container.demux(stream) if packet.size > 0)
 
 
 def test_the_trial_files_are_written_and_consistent(trial):
     shapes = json.loads((trial / "truth_shapes.json").read_text())
     frames = shapes["frames"]
-    for video in ("video.mp4", "video_lossless.mkv"):
-        cap = cv2.VideoCapture(str(trial / video))
-        count = 0
-        while cap.grab():
-            count += 1
-        cap.release()
-        assert count == len(frames) > 100, video
+    for video in ANALYSES.values():
+        assert _frame_count(trial / video) == len(frames) > 100, video
     # H.264: a few MB per minute of 1080p (mp4v wrote ~550 MB per minute)
     mb_per_min = (trial / "video.mp4").stat().st_size / 1e6 / (len(frames) / 30.0) * 60.0
     assert mb_per_min < 10.0, mb_per_min
@@ -72,10 +112,10 @@ def test_the_trial_files_are_written_and_consistent(trial):
     assert roadmap.shape == (1080, 1920)
 
 
-def test_analyze_accepts_the_trial_as_it_is(trial):
+def test_analyze_accepts_the_trial_as_it_is(trial, analyses):
     config = load_trial_config(trial / "trial.toml")
     assert config.calibration.mm_per_px == 0.2
-    _analyze(trial, "video.mp4", "analysis")
+    analyses.summary("analysis")
     with (trial / "analysis" / "frames.csv").open() as f:
         statuses = [r["status"] for r in csv.DictReader(f)]
     truth = json.loads((trial / "truth_shapes.json").read_text())
@@ -97,13 +137,20 @@ def test_analyze_accepts_the_trial_as_it_is(trial):
     assert result["max_distance_mm"] <= 5.0
 
 
-def test_the_h264_video_gives_the_forces_of_the_lossless_frames(trial):
+# before the lossless comparison: it runs while that (the slower) analysis still does
+def test_unknown_names_exit_2_naming_them(tmp_path):
+    for args, name in ((["--phantom", "hexagon"], "hexagon"), (["--scenario", "iliac"], "iliac")):
+        proc = subprocess.run([sys.executable, "-m", "lumenforce", "simulate", *args, "--out",
+                               str(tmp_path)], capture_output=True, text=True, timeout=300)
+        assert proc.returncode == 2
+        assert name in proc.stderr
+
+
+def test_the_h264_video_gives_the_forces_of_the_lossless_frames(trial, analyses):
     """The compression costs less than the analysis' own sensitivity to the sensor noise (a
     second noise draw of the same trial moves the mean CF by ~8 %, contacts by ~13 %)."""
-    lossy = json.loads((trial / "analysis" / "summary.json").read_text()) if (
-        trial / "analysis" / "summary.json").exists() else _analyze(trial, "video.mp4",
-                                                                  "analysis")
-    exact = _analyze(trial, "video_lossless.mkv", "analysis_lossless")
+    lossy = analyses.summary("analysis")
+    exact = analyses.summary("analysis_lossless")
     assert lossy["frames"] == exact["frames"]
     for key in ("mean_cf_N", "cf_time_integral_Ns"):
         assert lossy[key] == pytest.approx(exact[key], rel=0.03), key
@@ -111,11 +158,3 @@ def test_the_h264_video_gives_the_forces_of_the_lossless_frames(trial):
                               read_contacts(trial / "analysis" / "contacts.csv"), 1.0)
     assert result.matched > 0.85 * result.truth
     assert result.median_rel_error <= 0.08 and abs(result.median_signed_error) <= 0.03
-
-
-def test_unknown_names_exit_2_naming_them(tmp_path):
-    for args, name in ((["--phantom", "hexagon"], "hexagon"), (["--scenario", "iliac"], "iliac")):
-        proc = subprocess.run([sys.executable, "-m", "lumenforce", "simulate", *args, "--out",
-                               str(tmp_path)], capture_output=True, text=True, timeout=300)
-        assert proc.returncode == 2
-        assert name in proc.stderr

@@ -4,6 +4,8 @@
 from __future__ import annotations
 
 import json
+import queue
+import threading
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -34,6 +36,48 @@ BASE_OFFSET_MM = 6.0  # the analysis window starts this far beyond the access po
 
 class TrialWriteError(LumenForceError):
     """The simulated trial cannot be written."""
+
+
+class _EncoderThread:
+    """A VideoWriter fed from its own thread: FFmpeg's encoders release the GIL, so a video's
+    encoding runs beside the simulator's stepping (the same frames, in the same order; a
+    frame is not changed after it is handed over: PhantomCamera.frame returns a new array).
+    A write error comes back at the next write or at close."""
+
+    def __init__(self, writer: VideoWriter, depth: int = 8) -> None:
+        self._writer = writer
+        self._frames: queue.Queue[np.ndarray | None] = queue.Queue(maxsize=depth)
+        self._error: BaseException | None = None
+        self._closed = False
+        self._thread = threading.Thread(target=self._run, name=f"encode {writer.path.name}",
+                                        daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        while (frame := self._frames.get()) is not None:
+            if self._error is None:  # after an error, only drain (the producer never blocks)
+                try:
+                    self._writer.write(frame)
+                except BaseException as exc:  # noqa: BLE001 - handed to the producer
+                    self._error = exc
+
+    def write(self, frame: np.ndarray) -> None:
+        if self._error is not None:
+            raise self._error
+        self._frames.put(frame)
+
+    def close(self) -> None:
+        """Encode what is queued, then flush and finish the file (idempotent)."""
+        if self._closed:
+            return
+        self._closed = True
+        self._frames.put(None)
+        self._thread.join()
+        try:
+            self._writer.close()
+        finally:
+            if self._error is not None:
+                raise self._error
 
 
 def simulate_trial(phantom_name: str, scenario_name: str, out_dir: Path, *, fps: float = 30.0,
@@ -68,10 +112,10 @@ def simulate_trial(phantom_name: str, scenario_name: str, out_dir: Path, *, fps:
         telemetry="robot.csv", contact_distance_px=TWIN_CONTACT_DISTANCE_PX,
         header="# written by lumenforce simulate: analyse with\n"
                "#   lumenforce analyze video.mp4 --config trial.toml --out analysis\n"))
-    videos = [VideoWriter(out_dir / "video.mp4", fps, (height, width))]
+    videos = [_EncoderThread(VideoWriter(out_dir / "video.mp4", fps, (height, width)))]
     if lossless:
-        videos.append(VideoWriter(out_dir / "video_lossless.mkv", fps, (height, width),
-                                  lossless=True))
+        videos.append(_EncoderThread(VideoWriter(out_dir / "video_lossless.mkv", fps,
+                                                 (height, width), lossless=True)))
     clock = {"t": 0.0, "next": 0.0, "frame": 0, "insertion": 0.0, "rotation": 0.0, "peak": 0.0}
     shapes: list[dict[str, Any]] = []
     tracker = ContactTracker()
@@ -127,8 +171,7 @@ def simulate_trial(phantom_name: str, scenario_name: str, out_dir: Path, *, fps:
                                   insertion_step_mm=insertion_mm_s / fps,
                                   rotation_step_deg=rotation_deg_s / fps)
         finally:
-            for video in videos:
-                video.close()
+            _close_all(videos)
     (out_dir / "truth_shapes.json").write_text(json.dumps(
         {"phantom": phantom_name, "scenario": scenario_name, "mm_per_px": mm_per_px,
          "base_offset_mm": BASE_OFFSET_MM, "frames": shapes}))
@@ -136,3 +179,15 @@ def simulate_trial(phantom_name: str, scenario_name: str, out_dir: Path, *, fps:
             "target": scenario.target_vessel, "message": result.message,
             "max_insertion_mm": max((s["insertion_mm"] for s in shapes), default=0.0),
             "peak_truth_cf_N": clock["peak"]}
+
+
+def _close_all(videos: list[_EncoderThread]) -> None:
+    """Close every video (each is finished even when another fails); the first error raised."""
+    errors: list[BaseException] = []
+    for video in videos:
+        try:
+            video.close()
+        except BaseException as exc:  # noqa: BLE001 - re-raised below
+            errors.append(exc)
+    if errors:
+        raise errors[0]
