@@ -81,8 +81,10 @@ def _analyse(wire_mm: np.ndarray, walls_mm: list[np.ndarray], frames: int = 3) -
                              Calibration.from_scale(MM_PER_PX), ORIGIN_PX,
                              {k: v for k, v in MATERIAL.items() if k != "length_mm"},
                              SegmentationParams())
-    results = [analyzer.analyze(render_frame(wire_px, walls_px, style, rng), k, k / 30.0)
-               for k in range(frames)]
+    images = [render_frame(wire_px, walls_px, style, rng) for _ in range(frames)]
+    for image in images:  # the analysis only reads its frame (live: the shared buffer)
+        image.setflags(write=False)
+    results = [analyzer.analyze(image, k, k / 30.0) for k, image in enumerate(images)]
     assert all(r.status == "ok" for r in results), [(r.status, r.message) for r in results]
     for r in results:  # the stress along the wire, per FEM node, from the solver's moments
         assert r.stress_MPa is not None and len(r.stress_MPa) == len(r.shape_mm)

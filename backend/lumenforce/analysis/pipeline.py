@@ -144,7 +144,10 @@ class FrameAnalyzer:
         """Segment and solve one frame; rotation_deg: the robot's measured rotation of the wire
         then (turns the angled tip's rest curvature), None: the tip as in its profile."""
         t0 = time.perf_counter()
-        image = self.calibration.undistort_image(frame_gray)
+        # without a lens model the frame is measured as it is (no 2 MB copy a frame); it is
+        # only read
+        image = (self.calibration.undistort_image(frame_gray)
+                 if self.calibration.camera_matrix is not None else np.asarray(frame_gray))
         seg = segment_frame(image, self.boundary, self.base_px, self.params)
         result = FrameResult(index, t_s, seg.status, segmentation=seg)
         if seg.status != "ok" or len(seg.centerline.points_px) < 4:

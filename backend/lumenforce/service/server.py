@@ -93,7 +93,11 @@ def run_service(rig: RigConfig, echo: Callable[[str], None]) -> None:
 
         config = uvicorn.Config(application, workers=1, log_level="warning",
                                 timeout_graceful_shutdown=SHUTDOWN_S,
-                                ws_ping_interval=PING_S, ws_ping_timeout=PONG_TIMEOUT_S)
+                                ws_ping_interval=PING_S, ws_ping_timeout=PONG_TIMEOUT_S,
+                                # each message is encoded once for every client; compressing
+                                # it per connection (deflate keeps a context per client) cost
+                                # the event loop more than everything else it does
+                                ws_per_message_deflate=False)
         AnnouncingServer(config, announce).run(sockets=[sock])
     finally:
         runtime.close()
