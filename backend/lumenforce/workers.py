@@ -5,14 +5,18 @@ ended, never a hang. The child gets its end of the pipe as its target's first ar
 from __future__ import annotations
 
 import multiprocessing
+import os
 import threading
 import time
+import traceback
 from collections.abc import Callable, Sequence
+from multiprocessing.connection import Connection
 from typing import Any
 
 from .errors import LumenForceError
 
 POLL_S = 0.05  # how often a wait looks at the child's life and at its cancel event
+PARENT_CHECK_S = 1.0  # an idle child looks this often whether its service still runs
 
 
 class WorkerError(LumenForceError, RuntimeError):
@@ -101,3 +105,43 @@ class WorkerProcess:
                 end()
                 self._process.join(1.0)
         self._conn.close()
+
+
+def parent_alive(pid: int) -> bool:
+    """Whether the process that started the worker still runs (a forked worker's own parent
+    may be a fork server, so the pid is asked, not getppid())."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def serve_requests(conn: Connection, parent_pid: int,
+                   handle: Callable[[tuple[Any, ...]], tuple[Any, ...]]) -> None:
+    """The child's side: answers each request with handle(request) until ("close",), a
+    closed pipe or a gone parent. A request whose handling raises is answered with ("fail",
+    message) and the child goes on."""
+    while True:
+        if not conn.poll(PARENT_CHECK_S):
+            if not parent_alive(parent_pid):
+                return
+            continue
+        try:
+            request = conn.recv()
+        except (EOFError, OSError):
+            return  # the service closed the pipe or died
+        if request[0] == "close":
+            return
+        try:
+            answer = handle(request)
+        except Exception as exc:
+            answer = ("fail", f"{type(exc).__name__}: {exc}\n{traceback.format_exc()}")
+        try:
+            conn.send(answer)
+        except (EOFError, OSError):
+            return
+        except Exception as exc:  # an answer that does not pickle (nothing was sent)
+            conn.send(("fail", f"the answer could not be sent: {type(exc).__name__}: {exc}"))

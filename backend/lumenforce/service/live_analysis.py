@@ -15,7 +15,6 @@ import multiprocessing
 import os
 import secrets
 import threading
-import traceback
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from multiprocessing.connection import Connection
@@ -25,7 +24,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from ..analysis.pipeline import FrameAnalyzer, FrameResult
-from ..workers import WorkerError, WorkerProcess
+from ..workers import WorkerError, WorkerProcess, serve_requests
 from . import messages as msg
 
 ANALYSIS_MODES = ("process", "thread")
@@ -216,19 +215,6 @@ def make_analysis(mode: str, centerline_step_mm: float,
     raise ValueError(f"analysis mode must be one of {ANALYSIS_MODES}, got {mode!r}")
 
 
-PARENT_CHECK_S = 1.0  # an idle worker looks this often whether its service still runs
-
-
-def _parent_alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
-
-
 def _handle(request: tuple[Any, ...], state: dict[str, Any]) -> Any:
     """One request's answer (state: the worker's analyzer and attached frame buffer)."""
     kind = request[0]
@@ -265,29 +251,7 @@ def worker_main(conn: Connection, parent_pid: int) -> None:
     try:
         warm_up()
         conn.send(("ready",))
-        while True:
-            if not conn.poll(PARENT_CHECK_S):
-                if not _parent_alive(parent_pid):
-                    return
-                continue
-            try:
-                request = conn.recv()
-            except (EOFError, OSError):
-                return  # the service closed the pipe or died
-            if request[0] == "close":
-                return
-            try:
-                answer: tuple[Any, ...] = ("ok", _handle(request, state))
-            except Exception as exc:
-                answer = ("fail", f"{type(exc).__name__}: {exc}\n"
-                          f"{traceback.format_exc(limit=-3)}")
-            try:
-                conn.send(answer)
-            except (EOFError, OSError):
-                return
-            except Exception as exc:  # an answer that does not pickle (nothing was sent)
-                conn.send(("fail", f"the answer could not be sent: {type(exc).__name__}: "
-                           f"{exc}"))
+        serve_requests(conn, parent_pid, lambda request: ("ok", _handle(request, state)))
     finally:
         shm = state.pop("shm", None)
         state.clear()

@@ -16,9 +16,7 @@ crashed service never leaves it running.
 from __future__ import annotations
 
 import math
-import os
 import time
-import traceback
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from multiprocessing.connection import Connection
@@ -30,6 +28,7 @@ import numpy as np
 
 from ..core.profiles import get_profile
 from ..devices.protocols import RobotLimits
+from ..workers import serve_requests
 from .camera_view import PhantomCamera
 from .distance_grid import smooth_wall_polylines_mm
 from .navigation import GuidewireSimulator, NavigationSettings, SimulationError, WireState
@@ -40,7 +39,6 @@ from .trial import BASE_OFFSET_MM
 MAX_SUBSTEPS_PER_TICK = 4  # simulator steps (<= 0.5 mm each) per tick; the rest next tick
 PHANTOM_FRAME_MM = (216.0, 384.0)  # (height, width) of the library phantoms' frame
 SUBSTEP_DEG = 10.0
-PARENT_CHECK_S = 1.0  # an idle worker checks this often that its parent is alive
 
 SimulatorFactory = Callable[[Phantom, dict[str, Any], NavigationSettings], GuidewireSimulator]
 """Builds the twin's simulator (phantom, material, settings); a picklable top-level callable
@@ -201,10 +199,6 @@ def slot_views(shm: SharedMemory, size_px: tuple[int, int], slots: int) -> list[
     return [np.ndarray(size_px, np.uint8, buffer=shm.buf, offset=k * n) for k in range(slots)]
 
 
-def _parent_alive(parent_pid: int) -> bool:
-    return os.getppid() == parent_pid
-
-
 def worker_main(conn: Connection, spec: TwinSpec, insertion_mm: float, rotation_deg: float,
                 shm_name: str, slots: int, sim_factory: SimulatorFactory | None,
                 parent_pid: int, strict: bool = True) -> None:
@@ -227,32 +221,17 @@ def worker_main(conn: Connection, spec: TwinSpec, insertion_mm: float, rotation_
             return
         conn.send(("ready", engine.reply(render_s=render_s), engine.base_px(),
                    engine.wall_polylines_mm()))
-        while True:
-            if not conn.poll(PARENT_CHECK_S):
-                if not _parent_alive(parent_pid):
-                    return
-                continue
-            try:
-                request = conn.recv()
-            except (EOFError, OSError):
-                return  # the parent closed the pipe or died
-            kind = request[0]
-            if kind == "close":
-                return
-            try:
-                if kind == "step":
-                    _, ins, rot, slot = request
-                    reply = engine.advance(ins, rot)
-                    render_s = engine.render(frames[slot])
-                    conn.send(("step", replace(reply, render_s=render_s)))
-                elif kind == "roadmap":
-                    conn.send(("roadmap", engine.roadmap()))
-                else:
-                    conn.send(("fail", f"unknown request {kind!r}"))
-            except (EOFError, OSError):
-                return
-            except Exception as exc:
-                conn.send(("fail", f"{type(exc).__name__}: {exc}\n{traceback.format_exc()}"))
+
+        def handle(request: tuple[Any, ...]) -> tuple[Any, ...]:
+            if request[0] == "step":
+                _, ins, rot, slot = request
+                reply = engine.advance(ins, rot)
+                return ("step", replace(reply, render_s=engine.render(frames[slot])))
+            if request[0] == "roadmap":
+                return ("roadmap", engine.roadmap())
+            return ("fail", f"unknown request {request[0]!r}")
+
+        serve_requests(conn, parent_pid, handle)
     finally:
         frames.clear()
         if shm is not None:
