@@ -12,6 +12,7 @@ it must be rebuilt, and answers with the result, whose segmentation stays behind
 from __future__ import annotations
 
 import multiprocessing
+import multiprocessing.forkserver
 import os
 import secrets
 import threading
@@ -142,8 +143,7 @@ class ProcessAnalysis:
         # forked from a server that imported the analysis and loaded its compiled kernels
         # once (a fresh interpreter would take seconds at every start), never from the
         # service itself, which has threads
-        context = multiprocessing.get_context("forkserver")
-        context.set_forkserver_preload([PRELOAD_MODULE])
+        start_fork_server()
         self._worker = WorkerProcess("analysis process", worker_main, (os.getpid(),),
                                      context="forkserver", error=AnalysisProcessError)
         self._ready = False
@@ -203,6 +203,13 @@ class ProcessAnalysis:
         if worker is not None:
             worker.close()
         self._release_buffer()
+
+
+def start_fork_server() -> None:
+    """Start the analysis processes' fork server now, if it does not run yet: its imports
+    take seconds, which a service start can spend beside its other start-up work."""
+    multiprocessing.get_context("forkserver").set_forkserver_preload([PRELOAD_MODULE])
+    multiprocessing.forkserver.ensure_running()
 
 
 def make_analysis(mode: str, centerline_step_mm: float,

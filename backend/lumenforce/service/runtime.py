@@ -51,6 +51,7 @@ from lumenforce.service.config import RigConfig, SafetyConfig
 from lumenforce.service.hub import Hub
 from lumenforce.service.instance_lock import DataDirLock
 from lumenforce.service.jog import JogController
+from lumenforce.service.live_analysis import start_fork_server
 from lumenforce.service.loop import LiveLoop
 from lumenforce.service.messages import hello_message, walls_message
 from lumenforce.service.rig_devices import RigDevices, build_devices
@@ -99,8 +100,9 @@ class AnalysisSettings:
 
 class _Factory:
     """analyzer_factory for the loop: the analyzer already built (to validate the settings)
-    first, fresh ones of the same settings when the loop asks again; pickled (for the
-    analysis process) it carries the settings alone."""
+    first, fresh ones of the same settings when the loop asks again. Pickled (for the
+    analysis process) it carries the built analyzer while it is unused here: unpickling it
+    takes milliseconds where building it again (the roadmap's segmentation) takes seconds."""
 
     def __init__(self, settings: AnalysisSettings, built: FrameAnalyzer | None) -> None:
         self.settings = settings
@@ -110,8 +112,6 @@ class _Factory:
         built, self._built = self._built, None
         return built if built is not None else self.settings.analyzer()
 
-    def __getstate__(self) -> dict[str, Any]:
-        return {"settings": self.settings, "_built": None}
 
 
 def _factory(settings: AnalysisSettings, built: FrameAnalyzer) -> Callable[[], FrameAnalyzer]:
@@ -176,6 +176,8 @@ class Runtime:
             self._store = TrialStore(self._engine)
             self.interrupted = self._store.mark_interrupted()
             self._recorder = Recorder(self._engine)
+            if self.config.live.analysis == "process":
+                start_fork_server()  # its imports run beside the twin's and the devices'
             if self.config.uses_twin:
                 self._twin = make_twin(self.config)
                 self._twin.start()
