@@ -95,7 +95,10 @@ async def test_the_loop_publishes_records_and_raises_the_cf_alarm(twin):
                     hub,
                     recorder, twin.robot.telemetry, twin.ft_sensor, config=CONFIG,
                     cf_limit_N=1e-4, on_cf=lambda f, over: calls.append((f, over)),
-                    frame_unix_s=twin.camera.captured_unix_s, wall_mm=twin.wall_polylines_mm())
+                    frame_unix_s=twin.camera.captured_unix_s, wall_mm=twin.wall_polylines_mm(),
+                    # the loop's own work, with the analysis in its thread: the analysis
+                    # process is tested on its own (test_analysis_process.py)
+                    analysis="thread")
     twin.start()
     loop.start()
     try:
@@ -132,7 +135,7 @@ async def test_the_loop_publishes_records_and_raises_the_cf_alarm(twin):
     stats = loop.stats()
     # rates are for `lumenforce bench service`, not for a test on a shared machine
     assert stats["frames"] >= n_frames and stats["camera_fps"] == pytest.approx(30.0)
-    assert stats["errors"] == {}
+    assert stats["errors"] == {}, stats["last_error"]
 
 
 class RecordingHub:
