@@ -142,8 +142,9 @@ class LiveConfig(_Section):
     """What the websocket pushes: a downscaled JPEG of the frame at jpeg_rate_hz (0: none),
     jpeg_width_px wide; the centerline decimated to one point per centerline_step_mm; the
     wall force map in bins of cf_map_bin_mm along the wall. analysis: where frames are
-    analysed, "process" (a worker process, so a solve never holds the interpreter the
-    websockets and REST run in) or "thread" (the live loop's own thread)."""
+    analysed, "thread" (the live loop's own thread; the default while the process mode's
+    start-up latency and jitter under load are looked into) or "process" (a worker process,
+    so a solve never holds the interpreter the websockets and REST run in)."""
 
     jpeg_rate_hz: float = Field(default=5.0, ge=0, le=60)
     jpeg_width_px: int = Field(default=640, ge=64, le=3840)
@@ -151,7 +152,7 @@ class LiveConfig(_Section):
     centerline_step_mm: float = Field(default=1.0, ge=0.05, le=50)
     cf_map_bin_mm: float = Field(default=1.0, ge=0.05, le=50)
     cf_map_rate_hz: float = Field(default=2.0, gt=0, le=30)
-    analysis: Literal["process", "thread"] = "process"
+    analysis: Literal["process", "thread"] = "thread"
 
 
 class RigConfig(_Section):

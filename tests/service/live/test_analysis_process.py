@@ -128,7 +128,7 @@ def test_a_frozen_analysis_process_is_caught_by_the_watchdog(tmp_path):
 
     from ..api.conftest import make_runtime, wait_monitoring
 
-    runtime = make_runtime(tmp_path)
+    runtime = make_runtime(tmp_path, live={"analysis": "process"})
     with TestClient(create_app(runtime, frontend_dir=None)) as client:
         wait_monitoring(runtime)
         op = {"Authorization": f"Bearer {runtime.tokens.token('operator')}"}
