@@ -52,7 +52,6 @@ class _Clients:
 
     def __init__(self, url: str, n: int, duration_s: float) -> None:
         self.url, self.n, self.duration_s = url, n, duration_s
-        self.health: dict[str, Any] | None = None
         self._lines: list[str] = []
         self._proc: subprocess.Popen[str] | None = None
         self._reader: threading.Thread | None = None
@@ -84,9 +83,7 @@ class _Clients:
             lines, self._lines = self._lines, []
         out: list[float] = []
         for line in lines:
-            if line.startswith("{"):
-                self.health = json.loads(line)
-            elif line.strip():
+            if line.strip():
                 out.extend(float(v) for v in line.split())
         return out
 
@@ -104,11 +101,10 @@ class _Clients:
 
 async def _client_swarm(url: str, n: int, duration_s: float) -> None:
     """The child process: n clients; prints "connected", then every 0.5 s one line of
-    latencies (ms) and the newest health message as JSON."""
+    latencies (ms). Each client parses the frame and health messages, as a browser does."""
     from websockets.asyncio.client import connect
 
     latencies: list[float] = []
-    health: list[dict[str, Any]] = []
     end = time.monotonic() + duration_s
 
     async def client(ready: asyncio.Event, count: list[int]) -> None:
@@ -131,7 +127,7 @@ async def _client_swarm(url: str, n: int, duration_s: float) -> None:
                         if message.get("captured_unix_s"):
                             latencies.append(1e3 * (now - message["captured_unix_s"]))
                     elif '"health"' in head:
-                        health[:] = [json.loads(raw)]
+                        json.loads(raw)
             finally:
                 closer.cancel()
 
@@ -143,10 +139,6 @@ async def _client_swarm(url: str, n: int, duration_s: float) -> None:
             chunk = " ".join(f"{v:.3f}" for v in latencies)
             latencies.clear()
             print(chunk, flush=True)
-            if health:
-                loop = dict(health[0].get("loop", {}))
-                loop["at_unix_s"] = health[0].get("captured_unix_s")
-                print(json.dumps(loop), flush=True)
 
     ready, count = asyncio.Event(), [0]
     tasks = [asyncio.create_task(client(ready, count)) for _ in range(n)]
