@@ -8,7 +8,10 @@ import time
 
 from lumenforce.service.process import ServeProcess
 
-SMALL_TWIN = "[camera]\nfps = 15\n[simulation]\nmm_per_px = 0.4\n"
+# the watchdog's own tests are elsewhere (tests/service/live): here a CI machine's load must not
+# stall the monitoring long enough to refuse the jog this test needs to record a moving robot
+SMALL_TWIN = ("[camera]\nfps = 15\n[simulation]\nmm_per_px = 0.4\n"
+              "[safety]\nmonitor_timeout_s = 3.0\n")
 
 
 def _newest_t_s(client, trial_id: int, name: str) -> float:
@@ -27,8 +30,9 @@ def test_a_killed_service_keeps_the_recorded_data_and_marks_the_trial(tmp_path):
             assert op.post(f"/api/trials/{trial['id']}/start").status_code == 200
             end = time.monotonic() + 3.0
             while time.monotonic() < end:  # hold the insert control (renewing the deadman)
-                assert op.post("/api/robot/jog", json={"insertion_mm_s": 10.0,
-                                                       "rotation_deg_s": 0.0}).status_code == 200
+                jog = op.post("/api/robot/jog", json={"insertion_mm_s": 10.0,
+                                                      "rotation_deg_s": 0.0})
+                assert jog.status_code == 200, jog.text
                 time.sleep(0.1)  # the dashboard's renewal cadence
             robot_t_s = op.get("/api/robot").json()["t_s"]
         # kill as soon as rows recorded after that instant are in the database (polling)
