@@ -12,7 +12,8 @@ COPY frontend ./frontend
 COPY migrations ./migrations
 RUN python -m pip install --no-cache-dir -c .ci/constraints.txt -e .
 # compile the numba kernels into their on-disk cache now, not at the first analysed frame
-RUN python -c "from lumenforce.core.fem.kernels import warm_up; warm_up()"
+RUN python -c "from lumenforce.core.fem.kernels import warm_up; warm_up()" \
+ && python -c "from lumenforce.sim.wall_kernel import warm_up; warm_up()"
 # inside the container the service must listen on all interfaces; the port mapping decides
 # who reaches it
 ENV LUMENFORCE_SERVER__HOST='"0.0.0.0"' \

@@ -157,3 +157,4 @@ def test_sim_bench_reports_step_and_frame():
     assert result["frame_period_ms"] == pytest.approx(33.33, abs=0.01)
     assert len(lines) == 5 and "30 FPS" in lines[-2]
     assert result["blur_ms"] > 0 and "the blur" in lines[-1]
+    assert result["numpy_step_ms"] > 0 and "numpy reference" in lines[1]

@@ -26,6 +26,13 @@ from .render import RenderStyle, _illumination, densify
 _LUT_STEP = 1.0 / 128.0  # px, distance resolution of the wire profile table
 _MAX_SEG_PX = 12.0  # wire polyline segments are split to at most this length
 _TIP_STEP = 0.125  # px, grid of the wire-end table
+# Sensor noise: drawing 2 M Gaussian values takes longer than the rest of a frame, so each
+# camera draws a pool of NOISE_POOL_FRAMES frames' worth once and every frame takes a window of
+# it at a random offset: each pixel's noise is still N(0, sigma) and independent of its
+# neighbours', and two frames' windows are shifted copies that share no pixel's value (unless
+# the offsets coincide, one chance in millions).
+NOISE_POOL_FRAMES = 3
+_NOISE_POOL_SEED = 0x5EED
 
 
 def wire_profile(width_px: float, blur_sigma_px: float, half_px: float) -> np.ndarray:
@@ -99,7 +106,7 @@ class PhantomCamera:
         self._lut = wire_profile(s.wire_width_px, s.blur_sigma_px, self._half)
         self._tip = tip_profile(s.wire_width_px, s.blur_sigma_px, self._half)
         self._cov = np.zeros(self.shape[0] * self.shape[1], np.float32)  # kept all zero
-        self._noise = np.zeros(self.shape, np.float32)
+        self._noise_pool: np.ndarray | None = None  # made at the first noisy frame
 
     # --- coordinates ------------------------------------------------------------------------
     def mm_to_px(self, points_mm: np.ndarray) -> np.ndarray:
@@ -202,34 +209,39 @@ class PhantomCamera:
             flat[idx] = flat[idx] + cov[idx] * self._toward_wire[idx]
         return img
 
-    def _fill_noise(self, rng: np.random.Generator | None) -> bool:
-        """Sensor noise into the preallocated buffer (seeded from rng); False if noise-free."""
+    def _noise_field(self, rng: np.random.Generator | None) -> np.ndarray:
+        """This frame's sensor noise (H, W) float32: a window of the camera's Gaussian pool at
+        an offset drawn from rng (all zeros for a noise-free style)."""
+        size = self.shape[0] * self.shape[1]
         sigma = float(self.style.noise_sigma)
         if sigma <= 0:
-            return False
+            return np.zeros(self.shape, np.float32)
         if rng is None:
             raise ValueError("a noisy style needs an rng")
-        cv2.setRNGSeed(int(rng.integers(1, 2**31 - 1)))
-        cv2.randn(self._noise, 0.0, sigma)  # type: ignore[call-overload]
-        return True
+        if self._noise_pool is None:
+            self._noise_pool = np.empty(NOISE_POOL_FRAMES * size, np.float32)
+            cv2.setRNGSeed(_NOISE_POOL_SEED)
+            cv2.randn(self._noise_pool, 0.0, sigma)  # type: ignore[call-overload]
+        offset = int(rng.integers(0, len(self._noise_pool) - size + 1))
+        return self._noise_pool[offset:offset + size].reshape(self.shape)
 
     def roadmap(self, rng: np.random.Generator | None) -> np.ndarray:
         """The empty phantom (H, W) uint8: static scene plus sensor noise."""
-        if self._fill_noise(rng):
-            return cv2.add(self.static, self._noise, dtype=cv2.CV_8U)
-        return cv2.convertScaleAbs(np.maximum(self.static, 0.0))
+        return cv2.add(self.static, self._noise_field(rng), dtype=cv2.CV_8U)
 
     def frame(self, wire_mm: np.ndarray | None, rng: np.random.Generator | None) -> np.ndarray:
         """A camera frame (H, W) uint8 with the wire (n, 2) mm polyline (or None) and noise.
         rng may be None when style.noise_sigma is 0. Returns a new array."""
-        noisy = self._fill_noise(rng)
-        if not noisy:
-            self._noise.fill(0.0)
+        noise = self._noise_field(rng)
+        out = cv2.add(self.static, noise, dtype=cv2.CV_8U)
         if wire_mm is not None and len(wire_mm) >= 2:
             idx, c = self._wire_band(self.mm_to_px(wire_mm))
             np.maximum.at(self._cov, idx, c)
             cov = self._cov[idx]
             self._cov[idx] = 0.0
-            noise = self._noise.reshape(-1)
-            noise[idx] = noise[idx] + cov * self._toward_wire[idx]  # repeats write one value
-        return cv2.add(self.static, self._noise, dtype=cv2.CV_8U)
+            # the band's pixels again, with the wire (cv2.add's float32 sum, rounded half to
+            # even and saturated as it does; repeats write one value)
+            gray = self.static.reshape(-1)[idx] + (noise.reshape(-1)[idx]
+                                                   + cov * self._toward_wire[idx])
+            out.reshape(-1)[idx] = np.clip(np.rint(gray), 0, 255)
+        return out

@@ -61,7 +61,7 @@ class DistanceGrid:
         map_coordinates, which `distance` uses)."""
         points = np.ascontiguousarray(points_mm, dtype=float).reshape(-1, 2)
         values = np.empty((6, len(points)), dtype=np.float32)
-        bilinear_fields(self._stacked, float(self.origin_mm[0]), float(self.origin_mm[1]),
+        bilinear_fields(self.stacked, float(self.origin_mm[0]), float(self.origin_mm[1]),
                         float(self.step_mm), points, values)
         sd, gx, gy, hxx, hxy, hyy = values
         norm = np.maximum(np.hypot(gx, gy), 1e-9)
@@ -72,7 +72,7 @@ class DistanceGrid:
         return sd, np.column_stack([gx / norm, gy / norm]), hessian
 
     @cached_property
-    def _stacked(self) -> np.ndarray:
+    def stacked(self) -> np.ndarray:
         """The six fields as one (6, H, W) float32 array, in query's order."""
         return np.stack([self.sd, self.gx, self.gy, self.hxx, self.hxy, self.hyy])
 

@@ -16,6 +16,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from functools import cache
 from typing import Any
 
 import numpy as np
@@ -23,15 +24,21 @@ import numpy as np
 from ..core.fem.assembly import BandedAssembler
 from ..core.fem.element import element_state, element_tangent
 from ..core.fem.frame import BaseFrame
+from ..core.fem.kernels import warm_up as fem_warm_up
 from ..core.fem.mesh import BeamModel, build_model
+from ..core.fem.newton import element_system
 from ..core.fem.profile import ArcProfile
 from ..core.fem.start import hermite_resample
 from ..core.profiles import rotated_material
 from ..errors import LumenForceError
-from .distance_grid import phantom_grid
+from .distance_grid import DistanceGrid, phantom_grid
 from .phantom import Phantom, closed_ends
+from .wall_kernel import FRACTIONS, contact_points, wall_system
+from .wall_kernel import warm_up as wall_warm_up
 
-DistanceFn = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]]
+# the wire's residual (3n,), the wall force on its contact points (k, 2) and a callable giving
+# the tangent's lower band (6, 3n)
+System = tuple[np.ndarray, np.ndarray, Callable[[], np.ndarray]]
 
 
 class SimulationError(LumenForceError):
@@ -44,7 +51,9 @@ class NavigationSettings:
     (N/mm: 0.5 N penetrates 0.005 mm) smoothed over onset_mm; slip_mm: friction
     regularisation; element_mm: mesh size; substep_mm: largest insertion per equilibrium;
     relax_n_mm, relax_steps: the viscous pull (N/mm per node) and the step budget of the walk
-    past a limit point, where Newton alone finds no nearby equilibrium."""
+    past a limit point, where Newton alone finds no nearby equilibrium; kernels: the compiled
+    elements and wall contact or the numpy reference they are tested against. They round
+    differently, and a scripted cannulation's path is sensitive to that (trial.RECORDED_KERNELS)."""
 
     mu: float = 0.05
     penalty_n_mm: float = 100.0
@@ -56,6 +65,7 @@ class NavigationSettings:
     tolerance_n: float = 1e-5
     relax_n_mm: float = 0.2
     relax_steps: int = 60
+    kernels: str = "compiled"  # "compiled" (wall_kernel + the solver's) or "numpy" (reference)
 
 
 @dataclass
@@ -76,7 +86,14 @@ class WireState:
 
 
 DEAD_END_MARGIN_MM = 1.0  # the tip this close to a closed end's cap counts as against it
-_FRACTIONS = (0.25, 0.5, 0.75)  # contact points inside each element (besides the nodes)
+_FRACTIONS = tuple(float(w) for w in FRACTIONS)  # contact points inside each element
+
+
+@cache
+def _warm_up_kernels() -> None:
+    """Compile the compiled kernels, or load them from numba's on-disk cache, once a process."""
+    fem_warm_up()
+    wall_warm_up()
 
 
 def _contact_points(nodes: np.ndarray) -> np.ndarray:
@@ -101,16 +118,22 @@ class GuidewireSimulator:
 
     def __init__(self, phantom: Phantom, material: dict[str, Any],
                  settings: NavigationSettings | None = None,
-                 distance: DistanceFn | None = None) -> None:
+                 grid: DistanceGrid | None = None) -> None:
         self.phantom = phantom
         self.material = material
         self.settings = settings or NavigationSettings()
+        if self.settings.kernels not in ("compiled", "numpy"):
+            raise ValueError(f"kernels must be 'compiled' or 'numpy', got "
+                             f"{self.settings.kernels!r}")
+        if self.settings.kernels == "compiled":
+            _warm_up_kernels()  # here, not in the first step the robot asks for
         self.radius_mm = 0.5 * float(material.get("diameter_mm", 0.89))
         direction = np.asarray(phantom.access_direction, dtype=float)
         access = np.asarray(phantom.access_point_mm, dtype=float)
         self.frame = BaseFrame((float(access[0]), float(access[1])),
                                math.atan2(direction[1], direction[0]))
-        self._distance = distance or phantom_grid(phantom).query
+        self.grid = grid or phantom_grid(phantom)
+        self._distance = self.grid.query
         ea = material.get("ea_N")
         self.ea_N = float(ea) if ea is not None else 4.0e4 * math.pi * (2 * self.radius_mm)**2 / 4
         kga = material.get("kga_N")
@@ -269,24 +292,19 @@ class GuidewireSimulator:
         if anchor is not None:
             viscous[0::3] = viscous[1::3] = viscosity_n_mm
             viscous[2::3] = viscosity_n_mm * cfg.element_mm**2
+        system = self._system_compiled if cfg.kernels == "compiled" else self._system_numpy
         for iteration in range(1, cfg.max_iterations + 1):
-            el = element_state(model, xy, psi)
-            residual = asm.vector(el.force)
-            force, stiffness, _ = self._contact(_contact_points(xy), prev_points)
-            node_force = _to_nodes(force, n)
-            residual[0::3] -= node_force[:, 0]
-            residual[1::3] -= node_force[:, 1]
+            residual, force, tangent = system(model, xy, psi, prev_points, asm)
             if anchor is not None:
                 offset = np.column_stack([xy - anchor[0], psi - anchor[1]]).ravel()
                 residual += viscous * offset
             residual[:3] = 0.0
             if np.abs(residual).max() <= cfg.tolerance_n * max(1.0, np.abs(force).max()) + 1e-9:
                 return xy, psi, force, iteration
-            band = asm.band(element_tangent(model, el))
-            self._add_contact_stiffness(band, stiffness, n)
+            band = tangent()
             band[0] += viscous
             rhs = np.asfortranarray(-residual[:, None])
-            delta = asm.solve(band, rhs, np.zeros(3))[:, 0]
+            delta = asm.solve(band, rhs, np.zeros(3), compiled=cfg.kernels == "compiled")[:, 0]
             if not np.all(np.isfinite(delta)):
                 raise SimulationError(f"equilibrium at insertion {model.length_mm:.2f} mm "
                                       "diverged")
@@ -296,6 +314,39 @@ class GuidewireSimulator:
             psi = psi + scale * delta[2::3]
         raise SimulationError(f"no equilibrium found at insertion {model.length_mm:.2f} mm "
                               "(the wire may be pushed into a dead end)")
+
+    def _system_numpy(self, model: BeamModel, xy: np.ndarray, psi: np.ndarray,
+                      prev_points: np.ndarray, asm: BandedAssembler) -> System:
+        """The reference: the elements of core.fem.element, the wall by _contact."""
+        n = model.n_nodes
+        el = element_state(model, xy, psi)
+        residual = asm.vector(el.force)
+        force, stiffness, _ = self._contact(_contact_points(xy), prev_points)
+        node_force = _to_nodes(force, n)
+        residual[0::3] -= node_force[:, 0]
+        residual[1::3] -= node_force[:, 1]
+
+        def tangent() -> np.ndarray:
+            band = asm.band(element_tangent(model, el))
+            self._add_contact_stiffness(band, stiffness, n)
+            return band
+        return residual, force, tangent
+
+    def _system_compiled(self, model: BeamModel, xy: np.ndarray, psi: np.ndarray,
+                         prev_points: np.ndarray, asm: BandedAssembler) -> System:
+        """The same system from the solver's compiled elements and wall_kernel, in two passes."""
+        cfg, frame, grid = self.settings, self.frame, self.grid
+        _, residual, band = element_system(model, xy, psi, asm, compiled=True)
+        assert band is not None
+        points = np.empty_like(prev_points)
+        contact_points(np.ascontiguousarray(xy), points)
+        force = np.empty_like(points)
+        wall_system(points, prev_points, grid.stacked, float(grid.origin_mm[0]),
+                    float(grid.origin_mm[1]), float(grid.step_mm), float(frame.origin_mm[0]),
+                    float(frame.origin_mm[1]), math.cos(frame.angle_rad),
+                    math.sin(frame.angle_rad), self.radius_mm, cfg.penalty_n_mm, cfg.onset_mm,
+                    cfg.mu, cfg.slip_mm, force, residual, band)
+        return residual, force, lambda: band
 
     def _contact(self, points: np.ndarray, previous: np.ndarray
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -31,6 +31,11 @@ from .phantom_library import get_phantom
 from .scenarios import get_scenario, run_scenario
 from .truth import TWIN_CONTACT_DISTANCE_PX, truth_contacts
 
+# A recorded trial's route depends on the kernels' rounding (each script reaches its target
+# either way, after other tries): the trials the tests and `bench twin` analyse were recorded,
+# and are still simulated, on the numpy reference. On the compiled kernels the RCCA
+# cannulation gives 385 frames past the base, 12 of them not ok (under the 98 % the tests ask).
+RECORDED_KERNELS = "numpy"
 BASE_OFFSET_MM = 6.0  # the analysis window starts this far beyond the access point
 
 
@@ -93,7 +98,7 @@ def simulate_trial(phantom_name: str, scenario_name: str, out_dir: Path, *, fps:
     phantom = get_phantom(phantom_name)
     scenario = get_scenario(scenario_name)
     material = get_profile(profile).case_fields()
-    sim = GuidewireSimulator(phantom, material, NavigationSettings(mu=mu))
+    sim = GuidewireSimulator(phantom, material, NavigationSettings(mu=mu, kernels=RECORDED_KERNELS))
     camera = PhantomCamera(phantom, mm_per_px=mm_per_px, wire_radius_mm=sim.radius_mm)
     rng = np.random.default_rng(seed)
     out_dir.mkdir(parents=True, exist_ok=True)
