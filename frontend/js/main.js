@@ -47,6 +47,13 @@ function showThroughput(el, loop) {
 
 const STALE_S = 1.0;   // data older than this is not live: greyed and alarmed
 
+/** When the F/T bias was taken and how large it is, with the raw magnitude beside. */
+function tareText(ft) {
+  if (ft.tared_unix_s == null) return `not tared (raw ${newtons(ft.raw_f_N)} N)`;
+  const at = new Date(ft.tared_unix_s * 1000).toLocaleTimeString([], { hour12: false });
+  return `at ${at}, bias ${newtons(ft.bias_f_N)} N (raw ${newtons(ft.raw_f_N)} N)`;
+}
+
 /** The big maximal-CF readout and its key values, with the age of the frame they come from. */
 class Readout {
   constructor(clock) {
@@ -74,6 +81,7 @@ class Readout {
     setText($("cf-limit"), this.limit != null ? `${newtons(this.limit)} N` : "—");
     setText($("n-contacts"), f ? (f.status === "ok" ? String(f.contacts.length) : f.status.replace("_", " ")) : "—");
     setText($("ft-f"), this.ft ? `${newtons(this.ft.f_N)} N` : "—");
+    setText($("ft-tare-info"), this.ft ? tareText(this.ft) : "—");
     const sum = f && f.sum_fx_N != null ? Math.hypot(f.sum_fx_N, f.sum_fy_N) : null;
     setText($("sum-f"), sum != null ? `${newtons(sum)} N` : "—");
     setText($("max-stress"), f && f.max_stress_MPa != null ? `${fixed(f.max_stress_MPa, 0)} MPa` : "—");
@@ -154,6 +162,25 @@ function start(token) {
       capture.disabled = stats.role !== "operator";
     }
   });
+  const tare = $("ft-tare");
+  tare.addEventListener("click", async () => {
+    tare.disabled = true;
+    const ask = async (force) => api.post("/api/ft/tare", { force }, { timeoutMs: 15000 });
+    try {
+      let r;
+      try {
+        r = await ask(false);
+      } catch (exc) {
+        if (exc.status !== 409 || !window.confirm(`${exc.message}\n\nTare anyway? The bias would then include that load.`)) throw exc;
+        r = await ask(true);
+      }
+      toast(r.warning ? `Tared, but ${r.warning}` : `F/T tared: bias ${newtons(Math.hypot(r.bias.fx_N, r.bias.fy_N, r.bias.fz_N))} N from ${r.samples} samples`, Boolean(r.warning));
+    } catch (exc) {
+      toast(`Not tared: ${exc.message}`, true);
+    } finally {
+      tare.disabled = stats.role !== "operator";
+    }
+  });
   $("wallmap-clear").addEventListener("click", () => wall.clear());
 
   const setLimit = (limit) => {
@@ -166,6 +193,9 @@ function start(token) {
     setText($("role"), role || "…");
     jog.setRole(role); robot.setRole(role); trials.setRole(role);
     capture.disabled = role !== "operator";
+    tare.disabled = role !== "operator";
+    tare.title = role === "operator" ? "Average the unloaded F/T sensor for 1 s and subtract it (the wire must not touch the wall)"
+      : "Only the operator can tare the F/T sensor";
     capture.title = role === "operator" ? "Take the empty vessel from the live camera as the roadmap (retract the wire first)"
       : "Only the operator can recapture the roadmap";
   };

@@ -300,6 +300,30 @@ def test_the_operator_captures_the_roadmap_and_a_viewer_cannot(dashboard, servic
     assert captures == [200]  # one request: the dismissed dialog sent none
 
 
+def test_the_operator_tares_the_ft_sensor_and_a_viewer_cannot(dashboard, service):
+    viewer = dashboard("viewer").page
+    assert by_id(viewer, "ft-tare").is_disabled()
+    before = service.api("viewer").get("/api/ft/tare").json()
+    page = dashboard("operator").page
+    button = by_id(page, "ft-tare")
+    assert button.is_enabled()
+    # where the other tests left the wire touching the wall, the page asks before forcing it
+    page.on("dialog", lambda dialog: dialog.accept())
+    button.click()
+    toast = page.locator("#toast")
+    toast.wait_for(state="visible", timeout=20_000)
+    assert "ared" in toast.inner_text(), toast.inner_text()  # "F/T tared" or "Tared, but"
+    after = service.api("viewer").get("/api/ft/tare").json()
+    assert after["tared_unix_s"] is not None
+    assert before["tared_unix_s"] is None or after["tared_unix_s"] > before["tared_unix_s"]
+    info = by_id(page, "ft-tare-info")
+    deadline = time.monotonic() + 10.0
+    while not info.inner_text().startswith("at "):
+        assert time.monotonic() < deadline, info.inner_text()
+        page.wait_for_timeout(50)  # polling with a deadline: the next "ft" message
+    assert re.search(r"bias \d+\.\d+ N \(raw \d+\.\d+ N\)", info.inner_text()), info.inner_text()
+
+
 def _trial_row(page: Any, trial_id: int) -> Any:
     return page.locator(f'[data-testid="trial-row"][data-trial-id="{trial_id}"]')
 

@@ -45,6 +45,7 @@ CF_LIMIT_N = Bound(0.001, 10.0, "N", "1 mN (below sensing) to 10 N (far above ru
 SPEED_MM_S = Bound(0.0, 200.0, "mm/s", "robot insertion speed")
 ROTATION_DEG_S = Bound(0.0, 3600.0, "deg/s", "robot rotation speed")
 INSERTION_TRAVEL_MM = Bound(1.0, 3000.0, "mm")
+TARE_S = Bound(0.1, 10.0, "s", "how long the unloaded F/T sensor is averaged for a tare")
 MONITOR_TIMEOUT_S = Bound(0.05, 5.0, "s", "how long the robot may move with no analysed frame")
 FRICTION_MU = Bound(0.0, 1.0, "")
 

@@ -32,8 +32,12 @@ SUSPECT = "suspect"
 WITH_FORCES = ("ok", SUSPECT)  # statuses whose frames carry contact forces
 ROBOT_COLUMNS = ("t_s", "insertion_mm", "rotation_deg", "insertion_mm_s", "rotation_deg_s")
 """robot.csv: one row per telemetry sample (s, mm, deg, mm/s, deg/s)."""
-RESULTANT_COLUMNS = ("t_s", "fx_N", "fy_N", "fz_N", "tx_Nmm", "ty_Nmm", "tz_Nmm")
-"""resultant.csv: the F/T sensor's samples (s, N, N*mm)."""
+RESULTANT_BIAS_COLUMNS = ("bias_fx_N", "bias_fy_N", "bias_fz_N", "bias_tx_Nmm", "bias_ty_Nmm",
+                          "bias_tz_Nmm")
+RESULTANT_COLUMNS = ("t_s", "fx_N", "fy_N", "fz_N", "tx_Nmm", "ty_Nmm", "tz_Nmm",
+                     *RESULTANT_BIAS_COLUMNS)
+"""resultant.csv: the F/T sensor's samples (s, N, N*mm), tared, then the bias they were tared
+by (raw = tared + bias; zeros: not tared; empty: recorded before the bias was stored)."""
 
 
 class OutputError(LumenForceError, OSError):

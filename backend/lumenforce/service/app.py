@@ -31,7 +31,7 @@ from lumenforce.service.http_edges import (
     documented_openapi,
 )
 from lumenforce.service.jog import JogStateError, JogValueError
-from lumenforce.service.routes import configuration, docs, health, live, robot, trials
+from lumenforce.service.routes import configuration, docs, ft, health, live, robot, trials
 from lumenforce.service.runtime import Runtime, RuntimeStateError
 from lumenforce.service.storage.errors import (
     StorageError,
@@ -167,7 +167,7 @@ def create_app(runtime: Runtime, frontend_dir: Path | None = FRONTEND_DIR) -> Fa
                   docs_url=None, redoc_url=None)
     app.state.runtime = runtime
     _install_error_handlers(app)
-    for module in (health, trials, robot, configuration, live, docs):
+    for module in (health, trials, robot, ft, configuration, live, docs):
         app.include_router(module.router)
     rig_limits = runtime.config.robot.robot_limits()
     app.openapi = documented_openapi(app, {  # type: ignore[method-assign]

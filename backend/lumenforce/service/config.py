@@ -99,13 +99,17 @@ class RobotSection(_Section):
 
 
 class FTSensorSection(_Section):
-    """driver "simulated" or "nidaqmx" (device, the ATI calibration file, rate)."""
+    """driver "simulated" or "nidaqmx" (device, the ATI calibration file, rate). tare_s: how
+    long a tare averages the unloaded sensor; tare_on_start: tare when a trial starts (skipped,
+    with an alarm, when the live estimate shows the wire touching the wall)."""
 
     driver: Literal["simulated", "nidaqmx"] = "simulated"
     device: str = "Dev1"
     calibration_file: Path | None = None
     calibration_index: int = Field(default=1, ge=1, le=64)  # which <Calibration> of the .cal
     rate_hz: float = Field(default=60.0, gt=0, le=1000)
+    tare_s: Annotated[float, Within(limits.TARE_S)] = 1.0
+    tare_on_start: bool = True
 
 
 class SimulationConfig(_Section):

@@ -26,6 +26,7 @@ from lumenforce.io.trial_files import WITH_FORCES
 from ..analysis.config import TrialConfig
 from ..analysis.pipeline import FrameAnalyzer, FrameResult, build_analyzer
 from ..core.cf_map import WallForceMap
+from ..devices.ft_tare import FTTare
 from ..devices.protocols import Camera, ForceSensor, Frame, RobotTelemetry
 from ..values import plain
 from . import messages as msg
@@ -147,6 +148,7 @@ class LiveLoop:
         self.recorder = recorder
         self.robot_telemetry_fn = robot_telemetry_fn
         self.ft_sensor = ft_sensor
+        self.tare = FTTare()  # the service's tare of ft_sensor's samples (runtime.tare_ft)
         self.live = live or (config.live if config is not None else LiveConfig())
         if cf_limit_N is None:
             cf_limit_N = config.safety.cf_limit_N if config is not None else 0.3
@@ -505,14 +507,37 @@ class LiveLoop:
         if not samples:
             return
         self.ft_samples += len(samples)
-        self.hub.publish(msg.ft_message(samples[-1]))
+        tared = self.tare.feed(samples, self._clock.time())
+        last, bias = tared[-1]
+        self.hub.publish(msg.ft_message(last, bias, self.tare.state().tared_unix_s))
         trial = self._recording
         if trial is not None and self.recorder is not None:
             try:
-                for sample in samples:
-                    self.recorder.add_resultant(trial, msg.resultant_row(sample))
+                for sample, used in tared:
+                    self.recorder.add_resultant(trial, msg.resultant_row(sample, used))
             except Exception as exc:
                 self._error("recorder", exc)
+
+    def set_tare_alarm(self, active: bool, message: str) -> None:
+        self._set_alarm("ft_tare", None, active, message)
+
+    def contact_for_tare(self, max_age_s: float) -> str:
+        """Why the wire may be loading the sensor now ("" when the newest analysed frame, at
+        most max_age_s old, shows no contact): a tare must see the sensor unloaded."""
+        result, published = self.latest_result, self.last_published_s
+        if result is None or published is None:
+            return "no analysed frame yet, so whether the wire touches the wall is unknown"
+        age = self._clock.monotonic() - published
+        if age > max_age_s:
+            return (f"the newest analysed frame is {age:.1f} s old, so whether the wire touches "
+                    "the wall is unknown")
+        if result.contacts:
+            forces = [c.get("f_N") for c in result.contacts]
+            finite = [f for f in forces if isinstance(f, float) and math.isfinite(f)]
+            peak = f" (max CF {max(finite):.3f} N)" if finite else ""
+            return (f"the live estimate shows {len(result.contacts)} wall contact"
+                    f"{'s' if len(result.contacts) != 1 else ''}{peak}")
+        return ""
 
     def _poll_robot(self) -> None:
         assert self.robot_telemetry_fn is not None

@@ -21,7 +21,7 @@ from lumenforce.io.trial_files import RESULTANT_COLUMNS, ROBOT_COLUMNS, WITH_FOR
 from ..devices.protocols import FTSample, RobotTelemetry
 from ..values import finite_or_none, plain
 
-ALARM_KINDS = ("cf_limit", "device", "connection", "monitor", "storage")
+ALARM_KINDS = ("cf_limit", "device", "connection", "monitor", "storage", "ft_tare")
 
 
 def num(value: Any, digits: int = 6) -> float | None:
@@ -106,18 +106,23 @@ def contact_rows(result: Any) -> list[dict[str, Any]]:
     return [{k: cell(v) for k, v in row.items()} for row in result.contact_rows()]
 
 
-def ft_message(sample: FTSample) -> dict[str, Any]:
-    """The "ft" message: one F/T sample (N, N*mm) and its force magnitude f_N."""
-    f = math.sqrt(sample.fx_N ** 2 + sample.fy_N ** 2 + sample.fz_N ** 2)
+def ft_message(sample: FTSample, bias: tuple[float, ...] = (0.0,) * 6,
+               tared_unix_s: float | None = None) -> dict[str, Any]:
+    """The "ft" message: one tared F/T sample (N, N*mm) and its force magnitude f_N; the raw
+    one's raw_f_N, the bias's bias_f_N and when it was taken (tared_unix_s, None: never)."""
+    raw = (sample.fx_N + bias[0], sample.fy_N + bias[1], sample.fz_N + bias[2])
     return {"type": "ft", "t_s": num(sample.t_s), "fx_N": num(sample.fx_N),
             "fy_N": num(sample.fy_N), "fz_N": num(sample.fz_N), "tx_Nmm": num(sample.tx_Nmm, 4),
-            "ty_Nmm": num(sample.ty_Nmm, 4), "tz_Nmm": num(sample.tz_Nmm, 4), "f_N": num(f)}
+            "ty_Nmm": num(sample.ty_Nmm, 4), "tz_Nmm": num(sample.tz_Nmm, 4),
+            "f_N": num(math.hypot(sample.fx_N, sample.fy_N, sample.fz_N)),
+            "raw_f_N": num(math.hypot(*raw)), "bias_f_N": num(math.hypot(*bias[:3])),
+            "tared_unix_s": None if tared_unix_s is None else num(tared_unix_s, 3)}
 
 
-def resultant_row(sample: FTSample) -> dict[str, Any]:
-    """The recorder's resultant row (RESULTANT_COLUMNS)."""
-    return dict(zip(RESULTANT_COLUMNS, (cell(sample.t_s), *map(cell, sample.as_tuple())),
-                    strict=True))
+def resultant_row(sample: FTSample, bias: tuple[float, ...] = (0.0,) * 6) -> dict[str, Any]:
+    """The recorder's resultant row (RESULTANT_COLUMNS): the tared sample, the bias used."""
+    return dict(zip(RESULTANT_COLUMNS, (cell(sample.t_s), *map(cell, sample.as_tuple()),
+                                        *map(cell, bias)), strict=True))
 
 
 def robot_message(telemetry: RobotTelemetry, flags: dict[str, Any] | None = None
@@ -143,7 +148,8 @@ def robot_row(telemetry: RobotTelemetry) -> dict[str, Any]:
 def alarm_message(kind: str, active: bool, message: str, since_unix_s: float | None,
                   device: str | None = None) -> dict[str, Any]:
     """An "alarm" message; kind cf_limit, device (which one), connection, monitor (no analysed
-    frame for too long) or storage (the recorder cannot keep up or drops rows)."""
+    frame for too long), storage (the recorder cannot keep up or drops rows) or ft_tare (a
+    tare was skipped or failed: the F/T values carry the old bias)."""
     if kind not in ALARM_KINDS:
         raise ValueError(f"alarm kind must be one of {ALARM_KINDS}, got {kind!r}")
     out = {"type": "alarm", "kind": kind, "active": bool(active), "message": message,

@@ -18,6 +18,7 @@ printed here: `lumenforce serve` shows the URL and tokens.
 
 from __future__ import annotations
 
+import math
 import re
 import threading
 import time
@@ -42,9 +43,10 @@ from lumenforce.analysis.config import (
 )
 from lumenforce.analysis.pipeline import FrameAnalyzer, build_analyzer
 from lumenforce.analysis.video import read_image_gray
+from lumenforce.core import limits
 from lumenforce.core.fem.kernels import warm_up
 from lumenforce.devices.protocols import Camera, DeviceError, DeviceStatus, ForceSensor, Robot
-from lumenforce.errors import LumenForceError
+from lumenforce.errors import FieldError, LumenForceError
 from lumenforce.io.profile_csv import CsvFormatError, read_ei_profile_csv
 from lumenforce.service.auth import Role, Tokens
 from lumenforce.service.config import RigConfig, SafetyConfig
@@ -149,6 +151,7 @@ class Runtime:
         # ever taken by the robot's safety routes (e-stop, stop, deadman, monitor)
         self._config_lock = threading.Lock()
         self._trial_lock = threading.Lock()
+        self._untared_trial: int | None = None  # started without a tare: its ft_tare alarm
         self._safety = config.safety
         self._engine: Engine | None = None
         self._store: TrialStore | None = None
@@ -359,7 +362,8 @@ class Runtime:
         monitor = self._require(self._monitor).state
         ok = (all(s.ok for s in statuses) and bool(loop.get("running", True))
               and bool(recorder.get("ok", True)) and monitor.ok
-              and not any(a["active"] and a["kind"] != "cf_limit" for a in alarms))
+              and not any(a["active"] and a["kind"] not in ("cf_limit", "ft_tare")
+                          for a in alarms))
         return {"status": "ok" if ok else "degraded",
                 "monitor": {"ok": monitor.ok, "frame_age_s": monitor.frame_age_s,
                             "stage": monitor.stage, "message": monitor.message,
@@ -385,12 +389,49 @@ class Runtime:
 
     # -- trials ------------------------------------------------------------------------------
     def start_trial(self, trial_id: int) -> TrialInfo:
-        """Start recording: the trial's state first (only one records), then the loop's rows
-        go to it and the wall CF map starts afresh."""
+        """Start recording: the trial's state first (only one records), then (with
+        [ft_sensor] tare_on_start) the F/T tare, then the loop's rows go to it and the wall
+        CF map starts afresh. A tare the live estimate forbids (contact, or no fresh frame) or
+        that gets no samples is skipped with an ft_tare alarm: the trial records with the
+        previous bias, which resultant.csv names."""
         with self._trial_lock:
             info = self.store.start_trial(trial_id)
+            if self.config.ft_sensor.tare_on_start and self.loop.ft_sensor is not None:
+                try:
+                    self.tare_ft()
+                except (RuntimeStateError, DeviceError) as exc:
+                    self.loop.set_tare_alarm(True, f"trial {trial_id} started without a tare: "
+                                                   f"{exc}")
+                    self._untared_trial = trial_id  # its alarm ends with it
             self.loop.start_recording(trial_id)
             return info
+
+    def tare_ft(self, duration_s: float | None = None, force: bool = False) -> dict[str, Any]:
+        """Tare the F/T sensor: average it for duration_s ([ft_sensor] tare_s by default) and
+        subtract that from then on. Refused (RuntimeStateError) while the live estimate shows
+        the wire touching the wall or cannot tell, unless force (then the answer's warning
+        says why it may be loaded); DeviceError when no samples come."""
+        if self.loop.ft_sensor is None:
+            raise RuntimeStateError("no F/T sensor: there is nothing to tare")
+        duration = float(self.config.ft_sensor.tare_s if duration_s is None else duration_s)
+        if not (math.isfinite(duration) and limits.TARE_S.contains(duration)):
+            raise FieldError("duration_s", f"{duration!r} s: must be in "
+                                           f"{limits.TARE_S.describe()}")
+        problem = self.loop.contact_for_tare(self.config.safety.monitor_timeout_s)
+        if problem and not force:
+            raise RuntimeStateError(f"tare refused: {problem}; a tare must see the sensor "
+                                    "unloaded (retract the wire, or tare with force=true)")
+        request = self.loop.tare.begin(duration)
+        wait_s = duration + max(1.0, 10.0 / self.loop.ft_sensor.rate_hz)
+        if not request.done.wait(wait_s):
+            self.loop.tare.cancel(request, f"no F/T samples for {wait_s:.1f} s")
+        if request.bias is None:
+            self.loop.set_tare_alarm(True, f"tare failed: {request.error}; the previous bias "
+                                           "stays")
+            raise DeviceError(f"ft_sensor: tare failed: {request.error}")
+        self.loop.set_tare_alarm(False, "F/T tared")
+        warning = f"tared although {problem}: the bias may include a load" if problem else ""
+        return {**self.loop.tare.state().as_dict(), "warning": warning}
 
     def stop_trial(self, trial_id: int) -> TrialInfo:
         """Stop recording: the loop stops sending rows, the recorder commits what it holds,
@@ -399,6 +440,9 @@ class Runtime:
         once the database works again (StorageError says so); nothing is lost and the
         database never says "stopped" before the rows are in."""
         with self._trial_lock:
+            if self._untared_trial == trial_id:
+                self._untared_trial = None
+                self.loop.set_tare_alarm(False, f"trial {trial_id} stopped")
             if self.loop.recording_trial_id == trial_id:
                 self.loop.stop_recording()
                 try:

@@ -118,6 +118,37 @@ class JogRequest(_Request):
                                            le=limits.ROTATION_DEG_S.hi)] = 0.0
 
 
+class TareRequest(_Request):
+    """A tare of the F/T sensor: average it for duration_s (default [ft_sensor] tare_s).
+    force: tare even when the live estimate shows the wire touching the wall (or cannot tell):
+    the answer's warning then says why the bias may include a load."""
+
+    duration_s: Annotated[float | None, Field(ge=limits.TARE_S.lo, le=limits.TARE_S.hi)] = None
+    force: bool = False
+
+
+class FTBias(BaseModel):
+    fx_N: float
+    fy_N: float
+    fz_N: float
+    tx_Nmm: float
+    ty_Nmm: float
+    tz_Nmm: float
+
+
+class TarePublic(BaseModel):
+    """The bias now subtracted from every F/T sample (N, N*mm; zeros: never tared), when it
+    was taken (unix s), from how many samples over how long (s), and a warning for a forced
+    tare."""
+
+    bias: FTBias
+    tared_unix_s: float | None
+    samples: int
+    duration_s: float
+    pending: bool
+    warning: str = ""
+
+
 class RobotPublic(BaseModel):
     """Measured robot state (positions mm/deg, velocities mm/s, deg/s) and the jog pad's."""
 

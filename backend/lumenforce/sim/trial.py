@@ -144,8 +144,8 @@ def simulate_trial(phantom_name: str, scenario_name: str, out_dir: Path, *, fps:
             resultant["now"] = np.array([fx, fy, 0.0, 0.0, 0.0, tz])
             sensor.advance_to(clock["t"])
             for sample in sensor.read():
-                ft_log.write(dict(zip(RESULTANT_COLUMNS, (sample.t_s, *sample.as_tuple()),
-                                      strict=True)))
+                ft_log.write(dict(zip(RESULTANT_COLUMNS, (sample.t_s, *sample.as_tuple(),
+                                                          *sensor.tare_offset), strict=True)))
             while clock["next"] <= clock["t"] + 1e-12:
                 _write_frame(state, clock["next"])
                 clock["next"] += 1.0 / fps

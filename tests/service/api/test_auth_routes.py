@@ -30,6 +30,8 @@ ROUTES = [
     ("POST", "/api/robot/stop", None, ALL),
     ("POST", "/api/robot/estop", None, ALL),
     ("POST", "/api/robot/reset", None, (OP,)),
+    ("GET", "/api/ft/tare", None, ALL),
+    ("POST", "/api/ft/tare", {"duration_s": 0.2}, (OP,)),
     ("GET", "/api/config/calibration", None, ALL),
     ("PUT", "/api/config/calibration", {"mm_per_px": 0.4}, (OP,)),
     ("GET", "/api/config/guidewire", None, ALL),

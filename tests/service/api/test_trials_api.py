@@ -10,9 +10,11 @@ from datetime import datetime
 import numpy as np
 import pytest
 
+from lumenforce.devices.sim_ft import BiasDrift
 from lumenforce.io.trial_files import (
     CONTACT_COLUMNS,
     FRAME_COLUMNS,
+    RESULTANT_BIAS_COLUMNS,
     RESULTANT_COLUMNS,
     ROBOT_COLUMNS,
 )
@@ -88,6 +90,24 @@ def test_csv_columns_and_rows(service, recorded):
     assert tuple(header_r) == RESULTANT_COLUMNS
     t_ft = np.array([float(r[0]) for r in resultant])
     assert len(t_ft) >= 10 and np.allclose(np.diff(t_ft), 1 / 60)  # every 60 Hz sample
+    # tared at the start ([ft_sensor] tare_on_start): every row carries the bias it was tared
+    # by, the twin's sensor offset (BiasDrift's, plus a random walk of ~1e-3 N), and the
+    # wire, free of the wall, loads the sensor with nothing: the tared forces average ~0
+    bias = np.array([[float(r[header_r.index(c)]) for c in RESULTANT_BIAS_COLUMNS]
+                     for r in resultant])
+    assert np.ptp(bias, axis=0).max() == 0.0
+    offset = np.array(BiasDrift().offset)  # walk over the service's first minute: ~0.004 N,
+    assert np.abs(bias[0] - offset).max(initial=0) <= 0.1  # 0.04 N*mm; noise/sqrt(n) besides
+    assert np.abs(bias[0, :3] - offset[:3]).max() < 0.01
+    tared = np.array([[float(r[header_r.index(c)]) for c in ("fx_N", "fy_N", "fz_N")]
+                      for r in resultant])
+    assert np.abs(tared.mean(axis=0)).max() < 0.01
+    raw_f = np.linalg.norm(tared + bias[:, :3], axis=1)  # raw = tared + bias: ~0.13 N
+    assert np.median(raw_f) == pytest.approx(np.linalg.norm(offset[:3]), abs=0.02)
+    tare = service.client.get("/api/ft/tare", headers=service.auth(Role.viewer)).json()
+    assert np.allclose([tare["bias"][k] for k in ("fx_N", "fy_N", "fz_N", "tx_Nmm", "ty_Nmm",
+                                                   "tz_Nmm")], bias[0], atol=1e-6)
+    assert tare["samples"] >= 60 and tare["tared_unix_s"] is not None
     header_b, robot = _table(service, trial_id, "robot")
     assert tuple(header_b[: len(ROBOT_COLUMNS)]) == ROBOT_COLUMNS
     insertion = _floats(header_b, robot, "insertion_mm")
@@ -133,3 +153,33 @@ def test_delete_removes_the_trial_and_its_data(service, recorded):
     assert client.delete(f"/api/trials/{other['id']}", headers=h).status_code == 204
     assert client.get(f"/api/trials/{other['id']}/frames.csv",
                       headers=service.auth(RES)).status_code == 404
+
+
+def test_a_tare_is_refused_while_the_estimate_shows_contact_unless_forced(service, monkeypatch):
+    client, h = service.client, service.auth(OP)
+    loop = service.runtime.loop
+    free = client.post("/api/ft/tare", json={"duration_s": 0.3}, headers=h)
+    assert free.status_code == 200, free.text  # the wire is free of the wall
+    assert free.json()["warning"] == "" and free.json()["samples"] >= 18
+    contact = "the live estimate shows 1 wall contact (max CF 0.120 N)"
+    monkeypatch.setattr(loop, "contact_for_tare", lambda max_age_s: contact)
+    refused = client.post("/api/ft/tare", json={"duration_s": 0.3}, headers=h)
+    assert refused.status_code == 409 and contact in refused.json()["detail"]
+    after = client.get("/api/ft/tare", headers=h).json()
+    assert after["bias"] == free.json()["bias"]  # the old bias stays
+    forced = client.post("/api/ft/tare", json={"duration_s": 0.3, "force": True}, headers=h)
+    assert forced.status_code == 200 and contact in forced.json()["warning"]
+    assert client.post("/api/ft/tare", json={"duration_s": 50.0},
+                       headers=h).status_code == 422  # beyond [0.1, 10] s
+    # a trial started while the wire touches records on, untared, with an alarm saying so
+    trial = client.post("/api/trials", json={"target": "LSA", "guidewire": "stiff-035",
+                                             "operator": "t", "notes": ""}, headers=h).json()
+    assert client.post(f"/api/trials/{trial['id']}/start", headers=h).status_code == 200
+    try:
+        alarm = next(a for a in loop.alarms() if a["kind"] == "ft_tare")
+        assert alarm["active"] and contact in alarm["message"]
+        assert f"trial {trial['id']} started without a tare" in alarm["message"]
+        assert client.get("/api/health", headers=h).json()["status"] == "ok"  # a warning
+    finally:
+        client.post(f"/api/trials/{trial['id']}/stop", headers=h)
+    assert not next(a for a in loop.alarms() if a["kind"] == "ft_tare")["active"]  # its trial's

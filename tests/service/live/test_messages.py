@@ -87,6 +87,14 @@ def test_ft_robot_and_alarm_messages():
     ft = msg.ft_message(FTSample(1.0, 0.3, 0.4, 0.0, 1.0, 2.0, 3.0))
     assert ft["f_N"] == 0.5 and ft["tz_Nmm"] == 3.0
     assert msg.resultant_row(FTSample(1.0, 0.3, 0.4, 0.0, 1.0, 2.0, 3.0))["fy_N"] == 0.4
+    # tared by a bias: the message keeps the raw magnitude beside, the row the bias used
+    bias = (0.6, 0.8, 0.0, 0.1, 0.2, 0.3)
+    tared = msg.ft_message(FTSample(1.0, 0.0, 0.0, 0.12, 0.0, 0.0, 0.0), bias, 1700.25)
+    assert tared["f_N"] == pytest.approx(0.12) and tared["bias_f_N"] == pytest.approx(1.0)
+    assert tared["raw_f_N"] == pytest.approx(math.sqrt(1.0 + 0.12**2))
+    assert tared["tared_unix_s"] == 1700.25 and ft["tared_unix_s"] is None
+    row = msg.resultant_row(FTSample(1.0, 0.3, 0.4, 0.0, 1.0, 2.0, 3.0), bias)
+    assert (row["fx_N"], row["bias_fx_N"], row["bias_tz_Nmm"]) == (0.3, 0.6, 0.3)
     tel = RobotTelemetry(2.0, 10.0, 45.0, 1.0, 0.0, "moving")
     robot = msg.robot_message(tel, {"estop": True})
     assert robot["estop"] is True and robot["jog_active"] is False

@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 from alembic.autogenerate import compare_metadata
 from alembic.runtime.migration import MigrationContext
-from sqlalchemy import inspect
+from sqlalchemy import inspect, text
 
 from lumenforce.service.config import rig_config_from_dict
 from lumenforce.service.storage import (
@@ -37,13 +37,35 @@ def _tables(url: str) -> set[str]:
 
 def test_up_down_up(db_url: str) -> None:
     assert current_revision(db_url) is None
-    assert upgrade(db_url) == head_revision() == "0001"
+    assert upgrade(db_url) == head_revision() == "0002"
     assert _tables(db_url) == TABLES
     assert downgrade(db_url, "base") is None
     assert _tables(db_url) == set()
     assert current_revision(db_url) is None
-    assert upgrade(db_url) == "0001"
+    assert upgrade(db_url) == "0002"
     assert _tables(db_url) == TABLES
+
+
+def test_the_tare_migration_keeps_the_resultants_recorded_before_it(db_url: str) -> None:
+    """0001 -> 0002 adds the bias columns: earlier rows keep their values, with no bias."""
+    upgrade(db_url, "0001")
+    engine = make_engine(db_url)
+    try:
+        with engine.begin() as conn:
+            conn.execute(text(
+                "INSERT INTO trials (id, target, guidewire, operator, notes, status, created_at) "
+                "VALUES (1, 'LSA', 'stiff-035', 'op', '', 'stopped', '2026-12-01 10:00:00+00')"))
+            conn.execute(text('INSERT INTO resultants (trial_id, t_s, "fx_N", "fy_N", "fz_N", '
+                              '"tx_Nmm", "ty_Nmm", "tz_Nmm") VALUES (1, 0.5, 0.1, 0.2, 0.3, 4, 5, '
+                              '6)'))
+        assert upgrade(db_url) == "0002"
+        with engine.connect() as conn:
+            row = conn.execute(text("SELECT * FROM resultants")).mappings().one()
+    finally:
+        engine.dispose()
+    assert (row["t_s"], row["fx_N"], row["fz_N"], row["tz_Nmm"]) == (0.5, 0.1, 0.3, 6.0)
+    assert all(row[c] is None for c in ("bias_fx_N", "bias_fy_N", "bias_fz_N", "bias_tx_Nmm",
+                                        "bias_ty_Nmm", "bias_tz_Nmm"))
 
 
 def test_models_match_migrations(db_url: str) -> None:
@@ -88,7 +110,7 @@ def test_sqlite_engine_pragmas_and_folder(tmp_path: Path) -> None:
 
 def test_config_functions_use_the_rig_database(tmp_path: Path) -> None:
     config = rig_config_from_dict({"server": {"data_dir": str(tmp_path / "data")}}, environ={})
-    assert upgrade_from_config(config) == "0001"
+    assert upgrade_from_config(config) == "0002"
     assert (tmp_path / "data" / "lumenforce.sqlite").is_file()
     assert downgrade_from_config(config, "base") is None
     assert current_revision(config.database_url()) is None

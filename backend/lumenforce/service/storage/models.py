@@ -124,7 +124,8 @@ class ContactRecord(Base):
 
 
 class ResultantRecord(Base):
-    """One F/T sensor sample (resultant.csv): forces in N, torques in N*mm."""
+    """One F/T sensor sample (resultant.csv): forces in N, torques in N*mm, tared; the bias
+    it was tared by (NULL in rows recorded before migration 0002)."""
 
     __tablename__ = "resultants"
     __table_args__ = (Index("ix_resultants_trial_id_t_s", "trial_id", "t_s"),)
@@ -138,6 +139,12 @@ class ResultantRecord(Base):
     tx_Nmm: Mapped[float | None]
     ty_Nmm: Mapped[float | None]
     tz_Nmm: Mapped[float | None]
+    bias_fx_N: Mapped[float | None]
+    bias_fy_N: Mapped[float | None]
+    bias_fz_N: Mapped[float | None]
+    bias_tx_Nmm: Mapped[float | None]
+    bias_ty_Nmm: Mapped[float | None]
+    bias_tz_Nmm: Mapped[float | None]
 
 
 class RobotRecord(Base):
