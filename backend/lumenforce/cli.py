@@ -283,7 +283,7 @@ def profiles() -> None:
     for name, profile in PROFILES.items():
         ei = [row[1] for row in profile.ei_profile]
         typer.echo(f"{name}: d={profile.diameter_mm} mm, EI {min(ei):.1f}..{max(ei):.1f} N*mm^2"
-                   f" - {profile.description}")
+                   f" ({profile.provenance}) - {profile.description}")
 
 
 @bench_app.command("solver")

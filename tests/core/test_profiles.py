@@ -148,3 +148,31 @@ def test_rotation_turns_the_tip_curvature_out_of_the_plane():
         assert np.allclose(turned[:, 1], factor * table[:, 1], atol=1e-12)
     straight = get_profile("coronary-straight-014").case_fields()
     assert rotated_material(straight, 90.0) is straight
+
+
+HARRISON_GPA = {"amplatz-035": 9.5, "amplatz-stiff-035": 17.0, "extra-stiff-035": 29.2,
+                "super-stiff-035": 60.3, "ultra-stiff-035": 65.4, "backup-meier-035": 139.6,
+                "lunderquist-extra-stiff-035": 158.4}
+
+
+@pytest.mark.parametrize("name", sorted(HARRISON_GPA))
+def test_the_stiff_wires_shafts_are_harrisons_moduli(name):
+    p = get_profile(name)
+    # E * I of the nominal 0.035 in section: I = pi * 0.889^4 / 64 = 0.030658 mm^4
+    shaft = HARRISON_GPA[name] * 1e3 * 0.0306581
+    assert _ei_at(p, 80.0) == pytest.approx(shaft, rel=1e-4)
+    assert np.allclose(_ei_at(p, np.linspace(80.0, 600.0, 27)), _ei_at(p, 80.0))
+    assert _ei_at(p, 0.0) < 0.05 * shaft  # a soft tip: assumed, and said so
+    assert p.measured_from_tip_mm == 80.0 and "assumed" in p.provenance
+    assert "Harrison" in p.source and "J Endovasc Ther 2011;18:797" in p.source
+    assert "MEASURED" in p.description and "not measured" in p.description
+    assert p.diameter_mm == pytest.approx(0.889)
+
+
+def test_the_stiff_wires_rank_by_their_moduli_and_estimates_say_nothing_is_measured():
+    ranked = sorted(HARRISON_GPA, key=HARRISON_GPA.get)
+    shafts = [_ei_at(get_profile(n), 300.0) for n in ranked]
+    assert np.all(np.diff(shafts) > 0)
+    assert shafts[0] == pytest.approx(291.2, abs=0.2) and shafts[-1] == pytest.approx(4856, abs=2)
+    assert get_profile("zipwire-stiff-035").measured_from_tip_mm is None
+    assert "nothing measured" in get_profile("zipwire-stiff-035").provenance

@@ -4,11 +4,14 @@ Each profile gives the case-dict material fields of the solver contract: an EI t
 ``(distance_from_tip_mm, EI_Nmm2)`` (piecewise linear, constant beyond its ends), ``ea_N``,
 ``kga_N``, ``diameter_mm`` and an optional rest-curvature table ``(distance_from_tip_mm, 1/mm)``.
 
-All built-in numbers are APPROXIMATE engineering estimates, not manufacturer data: the EI tables
-come from an assumed linear core-diameter taper of a superelastic nitinol core
-(EI = E*pi*d^4/64 with E = 40 GPa) sampled every 10 mm (the paper's test increment near the tip).
-For measured data use :mod:`lumenforce.core.bending` and :mod:`lumenforce.io.profile_csv`.
-Pure module: no I/O.
+The hydrophilic and coronary profiles are APPROXIMATE engineering estimates, not manufacturer
+data: their EI tables come from an assumed linear core-diameter taper of a superelastic nitinol
+core (EI = E*pi*d^4/64 with E = 40 GPa) sampled every 10 mm (the paper's test increment near the
+tip). The stiff 0.035 in wires carry the shaft flexural moduli measured by three-point bending
+in Harrison et al., J Endovasc Ther 2011;18:797 (shaft EI = E*pi*d^4/64, d = 0.889 mm); their
+tips were not measured, so each says where its table is measured and where assumed
+(`measured_from_tip_mm`). For measured data of your own wire use :mod:`lumenforce.core.bending`
+and :mod:`lumenforce.io.profile_csv`. Pure module: no I/O.
 """
 
 from __future__ import annotations
@@ -98,6 +101,17 @@ class GuidewireProfile:
     kga_N: float | None
     ei_profile: tuple[tuple[float, float], ...]  # (distance_from_tip_mm, EI_Nmm2)
     rest_curvature: tuple[tuple[float, float], ...] = ()  # (distance_from_tip_mm, 1/mm)
+    # where the EI table is measured: from this distance from the tip to the table's end (the
+    # shaft); nearer the tip it is assumed. None: nothing of it is measured (an estimate).
+    measured_from_tip_mm: float | None = None
+
+    @property
+    def provenance(self) -> str:
+        """Which part of the EI table is measured and which assumed, in words."""
+        if self.measured_from_tip_mm is None:
+            return "EI estimated along the whole wire (nothing measured)"
+        return (f"EI measured from {self.measured_from_tip_mm:g} mm from the tip on (the "
+                f"shaft); assumed over the distal {self.measured_from_tip_mm:g} mm")
 
     def case_fields(self) -> dict:
         """Case-dict keys: ei_profile, ea_N, kga_N, diameter_mm and rest_curvature (if any)."""
@@ -140,6 +154,55 @@ def _wire(name: str, description: str, source: str, outer_in: float, tip_core_mm
     )
 
 
+HARRISON_2011 = ("Harrison GJ, How TV, Vallabhaneni SR, et al. Guidewire stiffness: what's in "
+                 "a name? J Endovasc Ther 2011;18:797-801 (three-point bending of 0.035 in "
+                 "wires)")
+HARRISON_D_MM = 0.889  # the nominal 0.035 in section the moduli refer to
+STIFF_TIP_MM = 80.0  # assumed: the soft distal part, over which EI rises to the shaft's
+STIFF_TIP_FRACTION = 0.02  # assumed: the tip's EI as a fraction of the shaft's
+
+
+def _measured_stiff(name: str, label: str, modulus_gpa: float) -> GuidewireProfile:
+    """A stiff 0.035 in wire of Harrison et al.: its shaft EI from the measured flexural
+    modulus; an assumed linear rise from STIFF_TIP_FRACTION of it at the tip over the distal
+    STIFF_TIP_MM (these tips were not measured); EA and kGA of an equivalent solid rod of the
+    same modulus (assumed)."""
+    e_nmm2 = modulus_gpa * 1e3
+    shaft = round(rod_ei_Nmm2(e_nmm2, HARRISON_D_MM), 2)
+    tip = round(STIFF_TIP_FRACTION * shaft, 2)
+    rows = tuple((d, round(tip + (shaft - tip) * d / STIFF_TIP_MM, 2))
+                 for d in (0.0, 20.0, 40.0, 60.0)) + ((STIFF_TIP_MM, shaft), (500.0, shaft))
+    return GuidewireProfile(
+        name=name,
+        description=(f"{label} 0.035 in (0.889 mm) stiff guidewire. Shaft MEASURED: flexural "
+                     f"modulus {modulus_gpa:g} GPa (Harrison et al. 2011) -> EI {shaft:g} "
+                     f"N mm^2 beyond {STIFF_TIP_MM:g} mm from the tip. Tip APPROXIMATE "
+                     f"(assumed, not measured): EI rising linearly from {tip:g} N mm^2 at the "
+                     f"tip to the shaft's at {STIFF_TIP_MM:g} mm; straight tip."),
+        source=(f"{HARRISON_2011}: {label} {modulus_gpa:g} GPa; shaft EI = E*pi*d^4/64 with "
+                f"d = {HARRISON_D_MM} mm. APPROXIMATE parts (assumed): the distal "
+                f"{STIFF_TIP_MM:g} mm (tips were not measured; tip EI {STIFF_TIP_FRACTION:.0%} of "
+                "the shaft's, linear in between) and EA = E*A, kGA = 0.9*G*A (G = E/2.66) of a "
+                "solid rod of that modulus."),
+        diameter_mm=HARRISON_D_MM,
+        ea_N=round(rod_ea_N(e_nmm2, HARRISON_D_MM), 1),
+        kga_N=round(rod_kga_N(e_nmm2, HARRISON_D_MM), 1),
+        ei_profile=rows,
+        measured_from_tip_mm=STIFF_TIP_MM,
+    )
+
+
+HARRISON_MODULI_GPA = {
+    "amplatz-035": ("Amplatz", 9.5),
+    "amplatz-stiff-035": ("Amplatz Stiff", 17.0),
+    "extra-stiff-035": ("Extra Stiff", 29.2),
+    "super-stiff-035": ("Super Stiff", 60.3),
+    "ultra-stiff-035": ("Ultra Stiff", 65.4),
+    "backup-meier-035": ("Backup Meier", 139.6),
+    "lunderquist-extra-stiff-035": ("Lunderquist Extra Stiff", 158.4),
+}
+"""Flexural modulus (GPa) per wire, as measured by Harrison et al. 2011."""
+
 PROFILES: dict[str, GuidewireProfile] = {
     p.name: p
     for p in (
@@ -177,6 +240,8 @@ PROFILES: dict[str, GuidewireProfile] = {
             "~80% of the outer diameter, distal core ~0.1 mm); no published EI profile used.",
             0.014, 0.10, 0.28, 200.0, angled=False,
         ),
+        *(_measured_stiff(name, label, gpa)
+          for name, (label, gpa) in HARRISON_MODULI_GPA.items()),
     )
 }
 """Built-in profiles by name."""
