@@ -11,6 +11,7 @@ Unknown keys are allowed. Environment variables override the file:
 from __future__ import annotations
 
 import os
+import socket
 import tomllib
 from pathlib import Path
 from typing import Annotated, Any, Literal
@@ -45,13 +46,17 @@ class _Section(BaseModel):
 
 class ServerConfig(_Section):
     """Where the service listens and keeps its data. database_url: empty for SQLite in
-    data_dir (WAL mode), else any SQLAlchemy URL (e.g. postgresql+psycopg://...)."""
+    data_dir (WAL mode), else any SQLAlchemy URL (e.g. postgresql+psycopg://...). rig_name:
+    the rig every trial it records belongs to (default the host name); rigs sharing one
+    database record at the same time, one trial each."""
 
     host: str = "127.0.0.1"
     port: int = Field(default=8000, ge=0, le=65535)
     data_dir: Path = Path("./lumenforce-data")
     database_url: str = ""
     max_upload_bytes: int = Field(default=1_000_000, gt=0, le=1_000_000_000)
+    rig_name: str = Field(default_factory=lambda: socket.gethostname()[:100] or "rig",
+                          min_length=1, max_length=100, pattern=r"^[A-Za-z0-9][A-Za-z0-9 ._-]*$")
 
 
 class CameraConfig(_Section):

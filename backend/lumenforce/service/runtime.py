@@ -175,8 +175,8 @@ class Runtime:
             if not self._phantom_camera:
                 self._camera_sections()  # refused before any device is opened
             self._tokens = Tokens.load(self.config.auth, self.data_dir)
-            self._engine = open_database(self.config.database_url())
-            self._store = TrialStore(self._engine)
+            self._engine = open_database(self.config.database_url(), self.config.server.rig_name)
+            self._store = TrialStore(self._engine, self.config.server.rig_name)
             self.interrupted = self._store.mark_interrupted()
             self._recorder = Recorder(self._engine)
             if self.config.live.analysis == "process":

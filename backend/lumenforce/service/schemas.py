@@ -50,9 +50,11 @@ class TrialCreate(_Request):
 
 
 class TrialPublic(BaseModel):
-    """A trial as stored; times ISO-8601 UTC or null; frames recorded so far."""
+    """A trial as stored; times ISO-8601 UTC or null; frames recorded so far; rig: the
+    [server] rig_name of the service that recorded it."""
 
     id: int
+    rig: str
     target: str
     guidewire: str
     operator: str

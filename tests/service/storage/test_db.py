@@ -37,17 +37,18 @@ def _tables(url: str) -> set[str]:
 
 def test_up_down_up(db_url: str) -> None:
     assert current_revision(db_url) is None
-    assert upgrade(db_url) == head_revision() == "0002"
+    assert upgrade(db_url) == head_revision() == "0003"
     assert _tables(db_url) == TABLES
     assert downgrade(db_url, "base") is None
     assert _tables(db_url) == set()
     assert current_revision(db_url) is None
-    assert upgrade(db_url) == "0002"
+    assert upgrade(db_url) == "0003"
     assert _tables(db_url) == TABLES
 
 
-def test_the_tare_migration_keeps_the_resultants_recorded_before_it(db_url: str) -> None:
-    """0001 -> 0002 adds the bias columns: earlier rows keep their values, with no bias."""
+def test_the_tare_and_rig_migrations_keep_what_was_recorded_before_them(db_url: str) -> None:
+    """0001 -> 0002 adds the bias columns: earlier rows keep their values, with no bias;
+    0003 the trials' rig."""
     upgrade(db_url, "0001")
     engine = make_engine(db_url)
     try:
@@ -58,14 +59,20 @@ def test_the_tare_migration_keeps_the_resultants_recorded_before_it(db_url: str)
             conn.execute(text('INSERT INTO resultants (trial_id, t_s, "fx_N", "fy_N", "fz_N", '
                               '"tx_Nmm", "ty_Nmm", "tz_Nmm") VALUES (1, 0.5, 0.1, 0.2, 0.3, 4, 5, '
                               '6)'))
-        assert upgrade(db_url) == "0002"
+        assert upgrade(db_url, "0002") == "0002"
         with engine.connect() as conn:
             row = conn.execute(text("SELECT * FROM resultants")).mappings().one()
+        # 0003 gives the trials recorded before rigs the migrating service's rig
+        assert upgrade(db_url, rig_name="bench-2") == "0003"
+        with engine.connect() as conn:
+            trial = conn.execute(text("SELECT * FROM trials")).mappings().one()
     finally:
         engine.dispose()
     assert (row["t_s"], row["fx_N"], row["fz_N"], row["tz_Nmm"]) == (0.5, 0.1, 0.3, 6.0)
     assert all(row[c] is None for c in ("bias_fx_N", "bias_fy_N", "bias_fz_N", "bias_tx_Nmm",
                                         "bias_ty_Nmm", "bias_tz_Nmm"))
+    assert (trial["id"], trial["rig"], trial["target"], trial["status"]) == (
+        1, "bench-2", "LSA", "stopped")
 
 
 def test_models_match_migrations(db_url: str) -> None:
@@ -110,7 +117,7 @@ def test_sqlite_engine_pragmas_and_folder(tmp_path: Path) -> None:
 
 def test_config_functions_use_the_rig_database(tmp_path: Path) -> None:
     config = rig_config_from_dict({"server": {"data_dir": str(tmp_path / "data")}}, environ={})
-    assert upgrade_from_config(config) == "0002"
+    assert upgrade_from_config(config) == "0003"
     assert (tmp_path / "data" / "lumenforce.sqlite").is_file()
     assert downgrade_from_config(config, "base") is None
     assert current_revision(config.database_url()) is None

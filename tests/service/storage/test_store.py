@@ -147,3 +147,34 @@ def test_frames_counted_per_trial(engine: Engine) -> None:
         recorder.add_frame(b.id, {"frame": 0, "t_s": 0.0, "status": "no_wire"})
     assert [(t.id, t.frames) for t in store.list_trials()] == [(a.id, 5), (b.id, 1)]
     assert store.get_trial(a.id).frames == 5
+
+
+def test_rigs_on_one_database_record_side_by_side(engine: Engine) -> None:
+    """One recording per rig: two rigs' services record at the same time, each starts and
+    stops only its own trials, a restart marks only its own as interrupted, and lists and
+    reports split by rig."""
+    a, b = TrialStore(engine, rig="rig-a"), TrialStore(engine, rig="rig-b")
+    ta, tb = a.create_trial("RCCA"), b.create_trial("LSA")
+    assert (ta.rig, tb.rig) == ("rig-a", "rig-b")
+    a.start_trial(ta.id)
+    b.start_trial(tb.id)  # another rig records on
+    assert a.recording_trial().id == ta.id and b.recording_trial().id == tb.id
+    second = a.create_trial("RSA")
+    with pytest.raises(TrialStateError, match=f"trial {ta.id} is recording on rig 'rig-a'"):
+        a.start_trial(second.id)
+    with pytest.raises(TrialStateError, match="belongs to rig 'rig-b'; this service is rig "
+                                              "'rig-a' and cannot stop it"):
+        a.stop_trial(tb.id)
+    assert a.mark_interrupted() == [ta.id]  # rig-a restarted after a crash
+    assert b.get_trial(tb.id).status == "recording"  # rig-b's recording is untouched
+    b.stop_trial(tb.id)
+    assert [t.id for t in a.list_trials("rig-b")] == [tb.id]
+    assert [t.id for t in b.list_trials("rig-a")] == [ta.id, second.id]
+    assert {t.id for t in a.list_trials()} == {ta.id, tb.id, second.id}
+    assert a.rigs() == ["rig-a", "rig-b"]
+    assert [r["target"] for r in a.report_by_target("rig-b")] == ["LSA"]
+    assert [r["target"] for r in a.report_by_target("rig-a")] == ["RCCA"]  # interrupted counts
+    # the database itself refuses a second recording of one rig (two processes of it racing)
+    with pytest.raises(IntegrityError), engine.begin() as conn:
+        conn.execute(update(Trial).where(Trial.id == second.id).values(status="recording"))
+        conn.execute(update(Trial).where(Trial.id == ta.id).values(status="recording"))

@@ -8,7 +8,7 @@ from collections.abc import Iterator
 from dataclasses import asdict
 from typing import IO, Annotated, Any, Literal
 
-from fastapi import APIRouter, Path, status
+from fastapi import APIRouter, Path, Query, status
 from fastapi.responses import StreamingResponse
 from sqlalchemy.exc import SQLAlchemyError
 
@@ -44,9 +44,16 @@ def create_trial(body: TrialCreate, runtime: RuntimeDep, _: Operator) -> TrialPu
                                               body.notes))
 
 
+RigFilter = Annotated[str | None, Query(min_length=1, max_length=100,
+                                        description="only this rig's trials ([server] "
+                                                    "rig_name of the service that recorded "
+                                                    "them)")]
+
+
 @router.get("/trials", response_model=list[TrialPublic], summary="List the trials")
-def list_trials(runtime: RuntimeDep, _: Viewer) -> list[TrialPublic]:
-    return [_public(t) for t in runtime.store.list_trials()]
+def list_trials(runtime: RuntimeDep, _: Viewer, rig: RigFilter = None) -> list[TrialPublic]:
+    """Every rig's trials on this database (or one rig's), oldest first."""
+    return [_public(t) for t in runtime.store.list_trials(rig)]
 
 
 @router.get("/trials/{trial_id}", response_model=TrialPublic, responses=_NOT_FOUND,
@@ -151,5 +158,6 @@ def robot_csv(trial_id: TrialId, runtime: RuntimeDep, _: Researcher) -> Streamin
 
 @router.get("/reports/by-target", response_model=list[TargetReport],
             summary="Mean and STD per target artery (Table I)")
-def report_by_target(runtime: RuntimeDep, _: Researcher) -> list[TargetReport]:
-    return [TargetReport.model_validate(row) for row in runtime.store.report_by_target()]
+def report_by_target(runtime: RuntimeDep, _: Researcher, rig: RigFilter = None
+                     ) -> list[TargetReport]:
+    return [TargetReport.model_validate(row) for row in runtime.store.report_by_target(rig)]

@@ -110,12 +110,14 @@ def _cause(exc: BaseException) -> str:
     return " ".join(str(cause).split()) or type(cause).__name__
 
 
-def _run(target: str | URL | Engine, action: str, revision: str) -> str | None:
+def _run(target: str | URL | Engine, action: str, revision: str,
+         rig_name: str | None = None) -> str | None:
     cfg = _alembic_config()
     engine, owned = _engine_of(target)
     try:
         with engine.begin() as connection:
             cfg.attributes["connection"] = connection
+            cfg.attributes["rig_name"] = rig_name  # 0003: the rig of the trials before it
             if action == "upgrade":
                 command.upgrade(cfg, revision)
             else:
@@ -132,9 +134,12 @@ def _run(target: str | URL | Engine, action: str, revision: str) -> str | None:
             engine.dispose()
 
 
-def upgrade(url: str | URL | Engine, revision: str = "head") -> str | None:
-    """Migrate the database up to ``revision``; returns the revision it is at afterwards."""
-    return _run(url, "upgrade", revision)
+def upgrade(url: str | URL | Engine, revision: str = "head", rig_name: str | None = None
+            ) -> str | None:
+    """Migrate the database up to ``revision``; returns the revision it is at afterwards.
+    rig_name: the rig the trials recorded before trials had one are given (migration 0003;
+    default the host name)."""
+    return _run(url, "upgrade", revision, rig_name)
 
 
 def downgrade(url: str | URL | Engine, revision: str) -> str | None:
@@ -180,13 +185,13 @@ def check_integrity(engine: Engine) -> None:
                            f"{'; '.join(problems[:3])}); restore a backup or move it away")
 
 
-def open_database(url: str | URL) -> Engine:
+def open_database(url: str | URL, rig_name: str | None = None) -> Engine:
     """An engine on ``url``, checked (SQLite's quick_check) and with the schema migrated to
-    head: what the service runs at start."""
+    head: what the service runs at start (rig_name: see `upgrade`)."""
     engine = make_engine(url)
     try:
         check_integrity(engine)
-        upgrade(engine)
+        upgrade(engine, rig_name=rig_name)
     except BaseException:
         engine.dispose()
         raise
@@ -195,7 +200,7 @@ def open_database(url: str | URL) -> Engine:
 
 def upgrade_from_config(config: RigConfig, revision: str = "head") -> str | None:
     """`lumenforce db upgrade`: migrate the rig's database ([server] database_url)."""
-    return upgrade(config.database_url(), revision)
+    return upgrade(config.database_url(), revision, config.server.rig_name)
 
 
 def downgrade_from_config(config: RigConfig, revision: str) -> str | None:

@@ -57,13 +57,16 @@ class Trial(Base):
     __table_args__ = (
         CheckConstraint("status IN ('created', 'recording', 'stopped', 'interrupted')",
                         name="status"),
-        # at most one trial recording at a time, enforced by the database (partial index)
-        Index("ix_trials_one_recording", "status", unique=True,
+        # at most one trial recording at a time per rig, enforced by the database (partial
+        # index): the rigs of a lab sharing one database record side by side
+        Index("ix_trials_one_recording_per_rig", "rig", unique=True,
               sqlite_where=text("status = 'recording'"),
               postgresql_where=text("status = 'recording'")),
+        Index("ix_trials_rig", "rig"),
     )
 
     id: Mapped[int] = mapped_column(primary_key=True)
+    rig: Mapped[str] = mapped_column(String(100))  # [server] rig_name of the service
     target: Mapped[str] = mapped_column(String(16))
     guidewire: Mapped[str]
     operator: Mapped[str]

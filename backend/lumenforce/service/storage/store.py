@@ -1,9 +1,11 @@
 """TrialStore: the trials of the database, their state machine, summaries and CSV downloads.
 
-A trial goes created -> recording -> stopped; only one trial records at a time (the database
-enforces it with a partial unique index, so two processes cannot both start one). A trial
-still recording when the service starts was left by a crash: `mark_interrupted` marks it
-interrupted and keeps its data. Every error names the trial id and the problem.
+A trial goes created -> recording -> stopped; it belongs to the rig whose service created it,
+and only one trial records at a time per rig (the database enforces it with a partial unique
+index, so two processes of a rig cannot both start one; other rigs on the same database record
+on). A trial of this rig still recording when its service starts was left by a crash:
+`mark_interrupted` marks it interrupted and keeps its data. Every error names the trial id and
+the problem.
 """
 
 from __future__ import annotations
@@ -52,6 +54,7 @@ class TrialInfo:
     """A trial as the API shows it: times ISO-8601 UTC (None: not yet), frames recorded."""
 
     id: int
+    rig: str
     target: str
     guidewire: str
     operator: str
@@ -66,7 +69,7 @@ class TrialInfo:
     def of(cls, trial: Trial, frames: int) -> TrialInfo:
         created = _iso(trial.created_at)
         assert created is not None
-        return cls(trial.id, trial.target, trial.guidewire, trial.operator, trial.notes,
+        return cls(trial.id, trial.rig, trial.target, trial.guidewire, trial.operator, trial.notes,
                    trial.status, created, _iso(trial.started_at), _iso(trial.stopped_at),
                    int(frames))
 
@@ -88,10 +91,13 @@ def _target(value: Any) -> str:
 
 
 class TrialStore:
-    """Trials in the database behind ``engine`` (migrated to head: see `db.upgrade`)."""
+    """Trials in the database behind ``engine`` (migrated to head: see `db.upgrade`), as the
+    service of rig ``rig`` sees them: it creates, starts and stops its own; it lists, reports
+    and deletes any rig's."""
 
-    def __init__(self, engine: Engine) -> None:
+    def __init__(self, engine: Engine, rig: str = "rig") -> None:
         self.engine = engine
+        self.rig = rig
         self._lock = threading.Lock()  # state transitions of this process, one at a time
 
     # -- helpers -------------------------------------------------------------------------
@@ -106,16 +112,24 @@ class TrialStore:
             raise TrialNotFound(f"trial {trial_id}: no such trial")
         return trial
 
+    def _own(self, trial: Trial, action: str) -> None:
+        """Only the rig that created a trial records it."""
+        if trial.rig != self.rig:
+            raise TrialStateError(f"trial {trial.id} belongs to rig {trial.rig!r}; this service "
+                                  f"is rig {self.rig!r} and cannot {action} it")
+
     def _session(self) -> Session:
         return Session(self.engine, expire_on_commit=False)
 
     # -- queries -------------------------------------------------------------------------
-    def list_trials(self) -> list[TrialInfo]:
-        """All trials, oldest first, with their frame counts."""
+    def list_trials(self, rig: str | None = None) -> list[TrialInfo]:
+        """All trials (of one rig), oldest first, with their frame counts."""
         counts = (select(FrameRecord.trial_id, func.count().label("n"))
                   .group_by(FrameRecord.trial_id).subquery())
         query = (select(Trial, func.coalesce(counts.c.n, 0))
                  .outerjoin(counts, counts.c.trial_id == Trial.id).order_by(Trial.id))
+        if rig is not None:
+            query = query.where(Trial.rig == rig)
         with self._guard("list trials"), self._session() as session:
             return [TrialInfo.of(trial, n) for trial, n in session.execute(query).all()]
 
@@ -124,10 +138,16 @@ class TrialStore:
         with self._guard(f"trial {trial_id}"), self._session() as session:
             return TrialInfo.of(self._get(session, trial_id), self._frames(session, trial_id))
 
+    def rigs(self) -> list[str]:
+        """The rigs that have trials, sorted."""
+        with self._guard("list rigs"), self._session() as session:
+            return list(session.scalars(select(Trial.rig).distinct().order_by(Trial.rig)))
+
     def recording_trial(self) -> TrialInfo | None:
-        """The trial recording now, if any."""
+        """This rig's trial recording now, if any."""
         with self._guard("recording trial"), self._session() as session:
-            trial = session.scalars(select(Trial).where(Trial.status == "recording")).first()
+            trial = session.scalars(select(Trial).where(Trial.status == "recording",
+                                                        Trial.rig == self.rig)).first()
             return None if trial is None else TrialInfo.of(trial,
                                                            self._frames(session, trial.id))
 
@@ -136,7 +156,8 @@ class TrialStore:
                      notes: str = "") -> TrialInfo:
         """A new trial in state created; TrialValueError for an unknown target (one of
         config.TARGETS, any case) or over-long text."""
-        trial = Trial(target=_target(target), guidewire=_text("guidewire", guidewire),
+        trial = Trial(rig=self.rig, target=_target(target),
+                      guidewire=_text("guidewire", guidewire),
                       operator=_text("operator", operator), notes=_text("notes", notes),
                       status="created", created_at=_now())
         with self._guard("create trial"), self._session() as session, session.begin():
@@ -151,14 +172,16 @@ class TrialStore:
             try:
                 with session.begin():
                     trial = self._get(session, trial_id)
+                    self._own(trial, "start")
                     if trial.status != "created":
                         raise TrialStateError(f"trial {trial_id} is {trial.status}; only a "
                                               "created trial can start (create a new one)")
-                    other = session.scalars(select(Trial.id)
-                                            .where(Trial.status == "recording")).first()
+                    other = session.scalars(select(Trial.id).where(
+                        Trial.status == "recording", Trial.rig == self.rig)).first()
                     if other is not None:
                         raise TrialStateError(f"trial {trial_id} cannot start: trial {other} "
-                                              "is recording (stop it first)")
+                                              f"is recording on rig {self.rig!r} (stop it "
+                                              "first)")
                     trial.status, trial.started_at = "recording", _now()
             except IntegrityError:
                 raise TrialStateError(f"trial {trial_id} cannot start: another trial started "
@@ -170,6 +193,7 @@ class TrialStore:
         with self._lock, self._guard(f"trial {trial_id}: stop"), self._session() as session:
             with session.begin():
                 trial = self._get(session, trial_id)
+                self._own(trial, "stop")
                 if trial.status != "recording":
                     raise TrialStateError(f"trial {trial_id} is {trial.status}, not recording; "
                                           "nothing to stop")
@@ -187,12 +211,12 @@ class TrialStore:
                 session.execute(delete(Trial).where(Trial.id == trial_id))
 
     def mark_interrupted(self) -> list[int]:
-        """At service start: trials still recording (left by a crash) -> interrupted, their
-        data kept. Returns their ids."""
+        """At service start: this rig's trials still recording (left by a crash) ->
+        interrupted, their data kept (other rigs' recordings go on). Returns their ids."""
         with self._lock, self._guard("mark interrupted"), self._session() as session:
             with session.begin():
-                ids = list(session.scalars(select(Trial.id).where(Trial.status == "recording")
-                                           .order_by(Trial.id)))
+                ids = list(session.scalars(select(Trial.id).where(
+                    Trial.status == "recording", Trial.rig == self.rig).order_by(Trial.id)))
                 if ids:
                     session.execute(update(Trial).where(Trial.id.in_(ids))
                                     .values(status="interrupted"))
@@ -225,11 +249,11 @@ class TrialStore:
                                        r_cols[2]))
         return out
 
-    def report_by_target(self) -> list[dict[str, Any]]:
-        """Table I: per target artery with stopped or interrupted trials, n_trials, their ids
-        and per metric of SUMMARY_METRICS {n, mean, std} across those trials."""
+    def report_by_target(self, rig: str | None = None) -> list[dict[str, Any]]:
+        """Table I: per target artery with stopped or interrupted trials (of one rig), n_trials,
+        their ids and per metric of SUMMARY_METRICS {n, mean, std} across those trials."""
         by_target: dict[str, list[dict[str, Any]]] = {}
-        for info in self.list_trials():
+        for info in self.list_trials(rig):
             if info.status in REPORTED_STATUSES:
                 by_target.setdefault(info.target, []).append(self.summary(info.id))
         return [{"target": target, "n_trials": len(by_target[target]),
