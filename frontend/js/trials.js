@@ -97,10 +97,29 @@ export class Trials {
     if (what === "stop") this.refreshReport();
   }
 
-  async download(id, table) {
+  /** Delete a trial and all it recorded, after the operator confirms. */
+  async remove(id) {
+    const t = this.rows.get(id)?.trial;
+    const what = t ? `trial ${id} (${t.target}, ${t.status}, ${t.frames} frames)` : `trial ${id}`;
+    if (!window.confirm(`Delete ${what} and everything it recorded? This cannot be undone.`)) return;
+    this._error("");
     try {
-      const bytes = await this.api.download(`/api/trials/${id}/${table}.csv`, `trial-${id}-${table}.csv`);
-      this.toast(`trial-${id}-${table}.csv saved (${(bytes / 1024).toFixed(1)} kB).`);
+      await this.api.request("DELETE", `/api/trials/${id}`);
+      this.summaries.delete(id);
+      this.toast(`Trial ${id} deleted.`);
+    } catch (exc) {
+      this._error(`Could not delete trial ${id}: ${exc.message}`);
+    }
+    await this.refresh();
+    this.refreshReport();
+  }
+
+  async download(id, table) {
+    const path = table === "archive" ? `/api/trials/${id}/archive.zip` : `/api/trials/${id}/${table}.csv`;
+    const name = table === "archive" ? `trial-${id}.zip` : `trial-${id}-${table}.csv`;
+    try {
+      const bytes = await this.api.download(path, name);
+      this.toast(`${name} saved (${(bytes / 1024).toFixed(1)} kB).`);
     } catch (exc) {
       this.toast(`Download failed: ${exc.message}`, true);
     }
@@ -161,10 +180,12 @@ export class Trials {
     const actions = el("td", { class: "actions" });
     const start = el("button", { type: "button", class: "btn small", "data-testid": "trial-start" }, "Start");
     const stop = el("button", { type: "button", class: "btn small", "data-testid": "trial-stop" }, "Stop");
+    const remove = el("button", { type: "button", class: "btn small danger-ghost", "data-testid": "trial-delete" }, "Delete");
     start.addEventListener("click", () => this.action(t.id, "start"));
     stop.addEventListener("click", () => this.action(t.id, "stop"));
+    remove.addEventListener("click", () => this.remove(t.id));
     const csv = el("div", { class: "csv" });
-    actions.append(start, stop, csv);
+    actions.append(start, stop, remove, csv);
     const links = [];
     for (const table of CSV_TABLES) {
       const a = el("a", { href: `/api/trials/${t.id}/${table}.csv`, download: `trial-${t.id}-${table}.csv`,
@@ -173,8 +194,13 @@ export class Trials {
       csv.append(a);
       links.push(a);
     }
+    const archive = el("a", { href: `/api/trials/${t.id}/archive.zip`, download: `trial-${t.id}.zip`,
+      "data-testid": "trial-archive", class: "archive" }, "archive");
+    archive.addEventListener("click", (e) => { e.preventDefault(); this.download(t.id, "archive"); });
+    csv.append(archive);
+    links.push(archive);
     tr.append(actions);
-    return { tr, cells, start, stop, links, trial: t };
+    return { tr, cells, start, stop, remove, links, trial: t };
   }
 
   _updateRow(row, t) {
@@ -200,10 +226,15 @@ export class Trials {
     const operator = this.role === "operator";
     row.start.disabled = !operator || t.status !== "created";
     row.stop.disabled = !operator || t.status !== "recording";
+    row.remove.disabled = !operator || t.status === "recording";
+    row.remove.title = !operator ? "Only the operator can delete a trial"
+      : t.status === "recording" ? "Stop the trial before deleting it" : "Delete this trial and its data";
     const researcher = this.role === "researcher";
     for (const a of row.links) {
       a.setAttribute("aria-disabled", String(!researcher));
-      a.title = researcher ? `download ${a.textContent}.csv` : "downloads need the researcher token";
+      a.title = !researcher ? "downloads need the researcher token"
+        : a.textContent === "archive" ? "the whole trial: CSVs, summary, the settings it was recorded with (zip)"
+          : `download ${a.textContent}.csv`;
     }
   }
 

@@ -13,6 +13,7 @@ import os
 import re
 import shutil
 import time
+import zipfile
 from typing import Any
 
 import pytest
@@ -378,6 +379,47 @@ def test_a_trial_is_created_started_stopped_and_its_csv_downloaded(dashboard, se
     assert {int(r[0]) for r in rows[1:]} and all(len(r) == len(CONTACT_HEADER)
                                                   for r in rows[1:])
     assert researcher.console.errors == []
+
+
+def test_a_trial_is_archived_by_the_researcher_and_deleted_by_the_operator(dashboard, service,
+                                                                            tmp_path):
+    op = service.api("operator")
+    trial = op.post("/api/trials", json={"target": "LSA", "guidewire": "stiff-035",
+                                         "operator": "delete test"}).json()
+    assert op.post(f"/api/trials/{trial['id']}/start").status_code == 200
+    viewer = dashboard("viewer").page
+    _trial_row(viewer, trial["id"]).wait_for(timeout=10_000)
+    assert _trial_row(viewer, trial["id"]).get_by_test_id("trial-delete").is_disabled()
+    page = dashboard("operator").page
+    row = _trial_row(page, trial["id"])
+    row.wait_for(timeout=10_000)
+    assert row.get_by_test_id("trial-delete").is_disabled()  # recording: stop it first
+    assert op.post(f"/api/trials/{trial['id']}/stop").status_code == 200
+    rpage = dashboard("researcher").page
+    link = _trial_row(rpage, trial["id"]).get_by_test_id("trial-archive")
+    link.wait_for(timeout=10_000)
+    with rpage.expect_download(timeout=20_000) as info:
+        link.click()
+    path = tmp_path / "trial.zip"
+    info.value.save_as(path)
+    names = set(zipfile.ZipFile(path).namelist())
+    assert f"trial-{trial['id']}/config.json" in names
+    assert f"trial-{trial['id']}/resultant.csv" in names
+    button = row.get_by_test_id("trial-delete")
+    deadline = time.monotonic() + 10.0
+    while button.is_disabled():  # the list refreshes: now stopped
+        assert time.monotonic() < deadline, "the delete button stays disabled"
+        page.wait_for_timeout(100)  # polling with a deadline
+    deletes: list[int] = []
+    page.on("response", lambda r: deletes.append(r.status)
+            if r.request.method == "DELETE" and f"/api/trials/{trial['id']}" in r.url else None)
+    page.once("dialog", lambda dialog: dialog.dismiss())  # asked first: nothing happens
+    button.click()
+    page.once("dialog", lambda dialog: dialog.accept())
+    button.click()
+    row.wait_for(state="detached", timeout=10_000)
+    assert deletes == [204]
+    assert op.get(f"/api/trials/{trial['id']}").status_code == 404
 
 
 def _wait_status(service: Service, trial_id: int, status: str) -> dict[str, Any]:

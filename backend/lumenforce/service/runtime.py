@@ -395,7 +395,7 @@ class Runtime:
         that gets no samples is skipped with an ft_tare alarm: the trial records with the
         previous bias, which resultant.csv names."""
         with self._trial_lock:
-            info = self.store.start_trial(trial_id)
+            info = self.store.start_trial(trial_id, self.config_snapshot())
             if self.config.ft_sensor.tare_on_start and self.loop.ft_sensor is not None:
                 try:
                     self.tare_ft()
@@ -405,6 +405,29 @@ class Runtime:
                     self._untared_trial = trial_id  # its alarm ends with it
             self.loop.start_recording(trial_id)
             return info
+
+    def config_snapshot(self) -> dict[str, Any]:
+        """The settings a trial starting now is recorded with (kept with it for its archive):
+        the rig's configuration without its tokens, the analysis's settings and where each
+        came from, the safety limits and the F/T tare."""
+        settings = self._require(self._settings)
+        return {
+            "rig_name": self.config.server.rig_name,
+            "rig": self.config.model_dump(mode="json", exclude={"auth"}),
+            "analysis": {
+                "calibration": settings.calibration.model_dump(mode="json"),
+                "calibration_source": settings.calibration_source,
+                "base_px": list(settings.base_px),
+                "guidewire": settings.guidewire.model_dump(mode="json"),
+                "guidewire_source": settings.guidewire_source,
+                "segmentation": settings.segmentation.model_dump(mode="json"),
+                "model": settings.model.model_dump(mode="json"),
+                "roadmap_source": settings.roadmap_source,
+                "roadmap_unix_s": settings.roadmap_unix_s,
+            },
+            "safety": self._safety.model_dump(mode="json"),
+            "ft_tare": self.loop.tare.state().as_dict(),
+        }
 
     def tare_ft(self, duration_s: float | None = None, force: bool = False) -> dict[str, Any]:
         """Tare the F/T sensor: average it for duration_s ([ft_sensor] tare_s by default) and

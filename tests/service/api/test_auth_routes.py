@@ -24,6 +24,7 @@ ROUTES = [
     ("GET", f"/api/trials/{NO_TRIAL}/frames.csv", None, (R,)),
     ("GET", f"/api/trials/{NO_TRIAL}/resultant.csv", None, (R,)),
     ("GET", f"/api/trials/{NO_TRIAL}/robot.csv", None, (R,)),
+    ("GET", f"/api/trials/{NO_TRIAL}/archive.zip", None, (R,)),
     ("GET", "/api/reports/by-target", None, (R,)),
     ("GET", "/api/robot", None, ALL),
     ("POST", "/api/robot/jog", {"insertion_mm_s": 0.0, "rotation_deg_s": 0.0}, (OP,)),

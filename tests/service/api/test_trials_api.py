@@ -3,7 +3,9 @@ the per-target report agree with numbers computed here from the downloaded CSVs.
 
 import csv
 import io
+import json
 import math
+import zipfile
 import time
 from datetime import datetime
 
@@ -183,3 +185,33 @@ def test_a_tare_is_refused_while_the_estimate_shows_contact_unless_forced(servic
     finally:
         client.post(f"/api/trials/{trial['id']}/stop", headers=h)
     assert not next(a for a in loop.alarms() if a["kind"] == "ft_tare")["active"]  # its trial's
+
+
+def test_the_archive_holds_the_whole_trial_and_the_settings_it_was_recorded_with(service,
+                                                                               recorded):
+    trial_id = recorded["id"]
+    response = service.client.get(f"/api/trials/{trial_id}/archive.zip",
+                                  headers=service.auth(RES))
+    assert response.status_code == 200, response.text
+    assert f"trial-{trial_id}.zip" in response.headers["content-disposition"]
+    archive = zipfile.ZipFile(io.BytesIO(response.content))
+    stem = f"trial-{trial_id}"
+    assert sorted(archive.namelist()) == sorted(
+        f"{stem}/{name}" for name in ("contacts.csv", "frames.csv", "resultant.csv", "robot.csv",
+                                      "summary.json", "trial.json", "config.json"))
+    for table in ("contacts", "frames", "resultant", "robot"):  # the downloads, byte for byte
+        download = service.client.get(f"/api/trials/{trial_id}/{table}.csv",
+                                      headers=service.auth(RES)).text
+        assert archive.read(f"{stem}/{table}.csv").decode() == download
+    summary = service.client.get(f"/api/trials/{trial_id}/summary",
+                                 headers=service.auth(RES)).json()
+    assert json.loads(archive.read(f"{stem}/summary.json")) == summary
+    assert json.loads(archive.read(f"{stem}/trial.json"))["id"] == trial_id
+    config = json.loads(archive.read(f"{stem}/config.json"))
+    assert config["rig_name"] == recorded["rig"]
+    assert config["analysis"]["guidewire"]["profile"]
+    assert config["rig"]["simulation"]["mm_per_px"] == 0.4  # this service's RIG.toml
+    assert config["safety"]["cf_limit_N"] > 0
+    every_byte = b"".join(archive.read(n) for n in archive.namelist())
+    for role in (Role.viewer, OP, RES):  # no token is archived
+        assert service.token(role).encode() not in every_byte

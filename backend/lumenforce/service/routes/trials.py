@@ -156,6 +156,35 @@ def robot_csv(trial_id: TrialId, runtime: RuntimeDep, _: Researcher) -> Streamin
     return _csv(runtime, trial_id, "robot")
 
 
+@router.get("/trials/{trial_id}/archive.zip", response_class=StreamingResponse,
+            responses={200: {"content": {"application/zip": {}},
+                             "description": "trial-N/: contacts.csv, frames.csv, "
+                                            "resultant.csv, robot.csv, summary.json, "
+                                            "trial.json, config.json"}, **_NOT_FOUND},
+            summary="The whole trial as one archive")
+def trial_archive(trial_id: TrialId, runtime: RuntimeDep, _: Researcher) -> StreamingResponse:
+    """Its CSVs, its summary, what it is and the settings it was recorded with, in one zip
+    (written out first, as the CSVs, so a failing database is a 503, never half a file)."""
+    spool = tempfile.SpooledTemporaryFile(max_size=SPOOL_IN_MEMORY_BYTES)  # noqa: SIM115
+    try:
+        try:
+            runtime.store.write_archive(trial_id, spool)
+        except SQLAlchemyError as exc:
+            raise StorageError(f"trial {trial_id}: its archive cannot be read from the "
+                               f"database ({type(exc).__name__}: {exc})") from None
+        except OSError as exc:
+            raise UploadStorageError.of(exc, f"trial {trial_id}: archive") from None
+        size = spool.tell()
+        spool.seek(0)
+    except BaseException:
+        spool.close()
+        raise
+    return StreamingResponse(
+        _chunks(spool), media_type="application/zip",
+        headers={"Content-Disposition": f'attachment; filename="trial-{trial_id}.zip"',
+                 "Content-Length": str(size)})
+
+
 @router.get("/reports/by-target", response_model=list[TargetReport],
             summary="Mean and STD per target artery (Table I)")
 def report_by_target(runtime: RuntimeDep, _: Researcher, rig: RigFilter = None

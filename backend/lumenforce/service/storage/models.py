@@ -75,6 +75,8 @@ class Trial(Base):
     created_at: Mapped[datetime]
     started_at: Mapped[datetime | None]
     stopped_at: Mapped[datetime | None]
+    # the rig's and the analysis's settings at its start (JSON; None before migration 0004)
+    config_json: Mapped[str | None] = mapped_column(Text)
 
 
 class FrameRecord(Base):

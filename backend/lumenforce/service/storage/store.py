@@ -10,11 +10,14 @@ the problem.
 
 from __future__ import annotations
 
+import json
+import math
 import threading
+import zipfile
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from datetime import UTC, datetime
-from typing import Any
+from typing import IO, Any
 
 from sqlalchemy import Engine, delete, func, select, update
 from sqlalchemy.exc import IntegrityError, SQLAlchemyError
@@ -34,6 +37,17 @@ SUMMARY_METRICS = ("frames", "duration_s", "max_cf_N", "mean_cf_N", "cf_time_int
                    "shape_maxe_mm", "consistency_mean_N", "consistency_max_N")
 """The numeric metrics of a trial summary that report_by_target averages."""
 REPORTED_STATUSES = ("stopped", "interrupted")
+
+
+def _json_safe(value: Any) -> Any:
+    """JSON has no NaN: a metric without data is null."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: _json_safe(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_json_safe(v) for v in value]
+    return value
 
 
 def _now() -> datetime:
@@ -165,8 +179,9 @@ class TrialStore:
             session.flush()
             return TrialInfo.of(trial, 0)
 
-    def start_trial(self, trial_id: int) -> TrialInfo:
-        """created -> recording; TrialStateError if it is not created or another trial is
+    def start_trial(self, trial_id: int, config: dict[str, Any] | None = None) -> TrialInfo:
+        """created -> recording, keeping `config` (the settings it is recorded with, for its
+        archive); TrialStateError if it is not created or another trial of this rig is
         recording (naming that one)."""
         with self._lock, self._guard(f"trial {trial_id}: start"), self._session() as session:
             try:
@@ -183,6 +198,8 @@ class TrialStore:
                                               f"is recording on rig {self.rig!r} (stop it "
                                               "first)")
                     trial.status, trial.started_at = "recording", _now()
+                    if config is not None:
+                        trial.config_json = json.dumps(config, indent=2, sort_keys=True)
             except IntegrityError:
                 raise TrialStateError(f"trial {trial_id} cannot start: another trial started "
                                       "recording at the same time") from None
@@ -248,6 +265,28 @@ class TrialStore:
         out.update(consistency_metrics(f_cols[0], f_cols[6], f_cols[7], r_cols[0], r_cols[1],
                                        r_cols[2]))
         return out
+
+    def write_archive(self, trial_id: int, out: IO[bytes]) -> None:
+        """The whole trial as one zip into `out`: its four CSVs (as the downloads),
+        summary.json, trial.json (what it is) and config.json (the settings it was recorded
+        with; absent for trials recorded before they were kept, which trial.json says)."""
+        info = self.get_trial(trial_id)
+        with self._guard(f"trial {trial_id}: archive"), self._session() as session:
+            config_json = self._get(session, trial_id).config_json
+        stem = f"trial-{trial_id}"
+        with zipfile.ZipFile(out, "w", compression=zipfile.ZIP_DEFLATED) as archive:
+            for table in CSV_TABLES:
+                with archive.open(f"{stem}/{table}.csv", "w") as member:
+                    for line in self.csv_lines(trial_id, table):
+                        member.write((line if line.endswith("\n") else line + "\n").encode())
+            archive.writestr(f"{stem}/summary.json",
+                             json.dumps(_json_safe(self.summary(trial_id)), indent=2,
+                                        allow_nan=False))
+            described = {**asdict(info), "config": "config.json" if config_json else
+                         "not kept (recorded before the service kept each trial's settings)"}
+            archive.writestr(f"{stem}/trial.json", json.dumps(described, indent=2))
+            if config_json:
+                archive.writestr(f"{stem}/config.json", config_json)
 
     def report_by_target(self, rig: str | None = None) -> list[dict[str, Any]]:
         """Table I: per target artery with stopped or interrupted trials (of one rig), n_trials,
