@@ -45,6 +45,8 @@ class RecorderLike(Protocol):
 
     def add_robot(self, trial_id: int, row: dict[str, Any]) -> None: ...
 
+    def add_image(self, trial_id: int, frame: int, message_json: str) -> None: ...
+
 
 class AnalyzerRecipe:
     """A picklable FrameAnalyzer factory of a trial config and a roadmap (an image, or a
@@ -148,6 +150,7 @@ class LiveLoop:
         self.recorder = recorder
         self.robot_telemetry_fn = robot_telemetry_fn
         self.ft_sensor = ft_sensor
+        self._last_recorded_image: int | None = None  # the frame of the last replay image
         self.tare = FTTare()  # the service's tare of ft_sensor's samples (runtime.tare_ft)
         self.live = live or (config.live if config is not None else LiveConfig())
         if cf_limit_N is None:
@@ -434,7 +437,7 @@ class LiveLoop:
         trial = self._recording
         latency_ms = 1e3 * (self._clock.time() - captured)
         self._stage = (f"publishing frame {frame.index}", self._clock.monotonic())
-        self.hub.publish(msg.frame_message(
+        published = self.hub.publish(msg.frame_message(
             result, captured_unix_s=captured, latency_ms=latency_ms,
             centerline_mm=live.centerline_mm, stress=result.stress_MPa if ok else None,
             over_limit=over, recording_trial=trial,
@@ -459,7 +462,9 @@ class LiveLoop:
                     self._cf_map.add(xyf[:, 0], xyf[:, 1], xyf[:, 2])
         if trial is not None and self.recorder is not None:
             try:
-                self.recorder.add_frame(trial, msg.frame_row(result, latency_ms),
+                # with the message drawn, so that the replay draws it again
+                self.recorder.add_frame(trial, {**msg.frame_row(result, latency_ms),
+                                                "message_json": published.text},
                                         msg.contact_rows(result))
             except Exception as exc:
                 self._error("recorder", exc)
@@ -566,19 +571,30 @@ class LiveLoop:
                 self._error("recorder", exc)
 
     def _send_image(self) -> None:
+        """The live view's image, to the clients and, while a trial records, to its replay."""
         last = self._last_image
         view = self._view
-        if last is None or (self.hub.clients == 0):
+        trial = self._recording
+        recording = trial is not None and self.recorder is not None
+        if last is None or (self.hub.clients == 0 and not recording):
             return
         scale, origin = self._mm_per_px, (0.0, 0.0)
         if scale is None and view is not None:
             scale, origin = view.mm_per_px, view.origin_mm
         try:
-            self.hub.publish(msg.image_message(last[0], last[1], width_px=self.live.jpeg_width_px,
-                                               quality=self.live.jpeg_quality,
-                                               mm_per_px=scale or (1.0, 1.0), origin_mm=origin))
+            envelope = self.hub.publish(msg.image_message(
+                last[0], last[1], width_px=self.live.jpeg_width_px,
+                quality=self.live.jpeg_quality, mm_per_px=scale or (1.0, 1.0), origin_mm=origin))
         except Exception as exc:
             self._error("image", exc)
+            return
+        if recording and last[0] != self._last_recorded_image:
+            assert trial is not None and self.recorder is not None
+            try:
+                self.recorder.add_image(trial, last[0], envelope.text)
+                self._last_recorded_image = last[0]
+            except Exception as exc:
+                self._error("recorder", exc)
 
     def _send_cf_map(self) -> None:
         with self._map_lock:

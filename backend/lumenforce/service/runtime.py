@@ -427,6 +427,8 @@ class Runtime:
             },
             "safety": self._safety.model_dump(mode="json"),
             "ft_tare": self.loop.tare.state().as_dict(),
+            "walls_mm": [np.round(np.asarray(w, dtype=float), 3).tolist()
+                         for w in self._walls_mm],
         }
 
     def tare_ft(self, duration_s: float | None = None, force: bool = False) -> dict[str, Any]:

@@ -215,3 +215,32 @@ def test_the_archive_holds_the_whole_trial_and_the_settings_it_was_recorded_with
     every_byte = b"".join(archive.read(n) for n in archive.namelist())
     for role in (Role.viewer, OP, RES):  # no token is archived
         assert service.token(role).encode() not in every_byte
+
+
+def test_the_replay_has_the_frames_drawn_the_images_and_the_trials_wall_map(service, recorded):
+    trial_id = recorded["id"]
+    viewer = service.auth(Role.viewer)
+    replay = service.client.get(f"/api/trials/{trial_id}/replay", headers=viewer).json()
+    frames = replay["frames"]
+    assert len(frames) == recorded["frames"]
+    assert all(f["type"] == "frame" and f["recording_trial"] == trial_id for f in frames)
+    assert [f["t_s"] for f in frames] == sorted(f["t_s"] for f in frames)
+    assert any(len(f.get("centerline_mm") or []) > 2 for f in frames)  # the overlay drawn
+    # the images were taken at the live view's rate while it recorded (2 Hz here)
+    recorded_s = (datetime.fromisoformat(recorded["stopped_at"])
+                  - datetime.fromisoformat(recorded["started_at"])).total_seconds()
+    assert 1 <= len(replay["images"]) <= 2.0 * recorded_s + 2
+    first = replay["images"][0]
+    image = service.client.get(f"/api/trials/{trial_id}/replay/images/{first['id']}",
+                               headers=viewer).json()
+    assert image["type"] == "image" and image["frame"] == first["frame"]
+    assert image["jpeg_b64"] and image["mm_per_px_x"] > 0
+    assert service.client.get(f"/api/trials/{trial_id}/replay/images/987654",
+                              headers=viewer).status_code == 404
+    assert replay["walls_mm"] and replay["cf_limit_N"] > 0
+    header, contacts = _table(service, trial_id, "contacts")
+    forces = _floats(header, contacts, "f_N")
+    if forces:  # the trial's wall map holds its largest contact force
+        assert replay["cf_map"]["max"]["f_N"] == pytest.approx(max(forces), rel=1e-6)
+    else:
+        assert replay["cf_map"]["max"] is None

@@ -3,13 +3,14 @@ per-target report (the paper's Table I)."""
 
 from __future__ import annotations
 
+import json
 import tempfile
 from collections.abc import Iterator
 from dataclasses import asdict
 from typing import IO, Annotated, Any, Literal
 
 from fastapi import APIRouter, Path, Query, status
-from fastapi.responses import StreamingResponse
+from fastapi.responses import Response, StreamingResponse
 from sqlalchemy.exc import SQLAlchemyError
 
 from lumenforce.service.routes.deps import Operator, Researcher, RuntimeDep, Viewer
@@ -183,6 +184,25 @@ def trial_archive(trial_id: TrialId, runtime: RuntimeDep, _: Researcher) -> Stre
         _chunks(spool), media_type="application/zip",
         headers={"Content-Disposition": f'attachment; filename="trial-{trial_id}.zip"',
                  "Content-Length": str(size)})
+
+
+@router.get("/trials/{trial_id}/replay", responses=_NOT_FOUND,
+            summary="What the dashboard replays a trial from")
+def trial_replay(trial_id: TrialId, runtime: RuntimeDep, _: Viewer) -> Response:
+    """Its frames (the "frame" messages the live view drew), its images' ids by frame, the
+    walls and CF limit it was recorded with, and its wall CF map over the whole trial."""
+    replay = runtime.store.replay(trial_id, runtime.config.live.cf_map_bin_mm)
+    return Response(json.dumps(replay, separators=(",", ":"), allow_nan=False),
+                    media_type="application/json")
+
+
+@router.get("/trials/{trial_id}/replay/images/{image_id}", responses=_NOT_FOUND,
+            summary="One camera image of a trial's replay (an image message)")
+def trial_replay_image(trial_id: TrialId, image_id: Annotated[int, Path(ge=1)],
+                       runtime: RuntimeDep, _: Viewer) -> Response:
+    return Response(runtime.store.replay_image(trial_id, image_id),
+                    media_type="application/json",
+                    headers={"Cache-Control": "private, max-age=3600"})
 
 
 @router.get("/reports/by-target", response_model=list[TargetReport],

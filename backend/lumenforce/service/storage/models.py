@@ -105,6 +105,8 @@ class FrameRecord(Base):
     sum_fx_N: Mapped[float | None]
     sum_fy_N: Mapped[float | None]
     latency_ms: Mapped[float | None]
+    # the "frame" message the dashboard drew (JSON), for the trial's replay (None before 0005)
+    message_json: Mapped[str | None] = mapped_column(Text)
 
 
 class ContactRecord(Base):
@@ -150,6 +152,19 @@ class ResultantRecord(Base):
     bias_tx_Nmm: Mapped[float | None]
     bias_ty_Nmm: Mapped[float | None]
     bias_tz_Nmm: Mapped[float | None]
+
+
+class ImageRecord(Base):
+    """One camera image of a trial at the live view's rate, for its replay: the "image"
+    message (a downscaled JPEG, base64, with its mm scale) as JSON, and the frame it shows."""
+
+    __tablename__ = "images"
+    __table_args__ = (Index("ix_images_trial_id_frame", "trial_id", "frame"),)
+
+    id: Mapped[int] = mapped_column(RowId, primary_key=True)
+    trial_id: Mapped[int] = _trial_fk()
+    frame: Mapped[int]
+    message_json: Mapped[str] = mapped_column(Text)
 
 
 class RobotRecord(Base):

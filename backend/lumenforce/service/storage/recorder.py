@@ -30,10 +30,19 @@ from sqlalchemy.exc import IntegrityError
 from lumenforce.values import finite_or_none
 
 from .errors import StorageError
-from .models import Base, ContactRecord, FrameRecord, ResultantRecord, RobotRecord, Trial
+from .models import (
+    Base,
+    ContactRecord,
+    FrameRecord,
+    ImageRecord,
+    ResultantRecord,
+    RobotRecord,
+    Trial,
+)
 
 _KINDS: dict[str, type[Base]] = {"frames": FrameRecord, "contacts": ContactRecord,
-                                 "resultants": ResultantRecord, "robot": RobotRecord}
+                                 "resultants": ResultantRecord, "robot": RobotRecord,
+                                 "images": ImageRecord}
 
 
 def _columns(model: type[Base]) -> tuple[tuple[str, ...], tuple[str, ...]]:
@@ -45,8 +54,9 @@ def _columns(model: type[Base]) -> tuple[tuple[str, ...], tuple[str, ...]]:
 
 
 _COLUMNS = {kind: _columns(model) for kind, model in _KINDS.items()}
-_DROP_ORDER = ("resultants", "robot", "frames")  # the least important first (frames take
-# their contacts with them)
+_DROP_ORDER = ("images", "resultants", "robot", "frames")  # the least important first (frames
+# take their contacts with them)
+MAX_PENDING_IMAGES = 600  # replay images (~20-60 kB each) queued at most: 2 min at 5 Hz
 
 
 def _cell(value: Any) -> Any:
@@ -177,6 +187,19 @@ class Recorder:
     def add_robot(self, trial_id: int, row: Mapping[str, Any]) -> None:
         """Queue one robot telemetry sample."""
         self._queue({"robot": [_row("robot", trial_id, row)]})
+
+    def add_image(self, trial_id: int, frame: int, message_json: str) -> None:
+        """Queue one replay image (the "image" message's JSON of that frame); beyond
+        MAX_PENDING_IMAGES queued (a database down for minutes) the oldest are dropped
+        first, counted in health."""
+        self._queue({"images": [_row("images", trial_id, {"frame": frame,
+                                                          "message_json": message_json})]})
+        with self._lock:
+            images = self._pending["images"]
+            excess = len(images) - MAX_PENDING_IMAGES
+            if excess > 0:
+                del images[:excess]
+                self._dropped["images"] += excess
 
     # -- commits -------------------------------------------------------------------------
     def _take(self) -> dict[str, list[dict[str, Any]]]:

@@ -14,21 +14,24 @@ import json
 import math
 import threading
 import zipfile
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from dataclasses import asdict, dataclass
 from datetime import UTC, datetime
 from typing import IO, Any
 
+import numpy as np
 from sqlalchemy import Engine, delete, func, select, update
 from sqlalchemy.exc import IntegrityError, SQLAlchemyError
 from sqlalchemy.orm import Session
 
+from lumenforce.core.cf_map import WallForceMap
 from lumenforce.service.config import TARGETS
+from lumenforce.service.messages import cf_map_message
 
 from .errors import StorageError, TrialNotFound, TrialStateError, TrialValueError
 from .export import CSV_TABLES, iter_csv_lines
 from .metrics import consistency_metrics, frame_metrics, resultant_metrics, target_report
-from .models import FrameRecord, ResultantRecord, Trial
+from .models import ContactRecord, FrameRecord, ImageRecord, ResultantRecord, Trial
 
 TEXT_LIMITS = {"guidewire": 200, "operator": 200, "notes": 10_000}
 SUMMARY_METRICS = ("frames", "duration_s", "max_cf_N", "mean_cf_N", "cf_time_integral_Ns",
@@ -48,6 +51,25 @@ def _json_safe(value: Any) -> Any:
     if isinstance(value, list | tuple):
         return [_json_safe(v) for v in value]
     return value
+
+
+def _trial_cf_map(walls_mm: Sequence[Any], contacts: Sequence[Any], bin_mm: float
+                  ) -> dict[str, Any]:
+    """The "cf_map" message of a whole trial: each contact's force into its wall bin (the
+    walls it was recorded with; without them, bins over the contact points themselves)."""
+    xyf = np.array([[x, y, f] for x, y, f in contacts
+                    if x is not None and y is not None and f is not None], dtype=float)
+    xyf = xyf.reshape(-1, 3)
+    if walls_mm:
+        wall_map = WallForceMap([np.asarray(w, dtype=float) for w in walls_mm], bin_mm)
+    elif len(xyf):
+        wall_map = WallForceMap.from_points(xyf[:, :2], bin_mm)
+    else:
+        return cf_map_message(np.zeros((0, 2)), np.zeros(0), None)
+    if len(xyf):
+        wall_map.add(xyf[:, 0], xyf[:, 1], xyf[:, 2])
+    points, forces = wall_map.snapshot()
+    return cf_map_message(points, forces, wall_map.maximum())
 
 
 def _now() -> datetime:
@@ -265,6 +287,46 @@ class TrialStore:
         out.update(consistency_metrics(f_cols[0], f_cols[6], f_cols[7], r_cols[0], r_cols[1],
                                        r_cols[2]))
         return out
+
+    def replay(self, trial_id: int, cf_map_bin_mm: float = 1.0) -> dict[str, Any]:
+        """What the dashboard replays a trial from: its frames (the "frame" messages it drew,
+        or for frames recorded before they were kept, t_s, frame, status and max_f_N), its
+        images' ids by frame, the walls and CF limit it was recorded with, and its wall CF
+        map (the maximal contact force per wall bin over the whole trial)."""
+        info = self.get_trial(trial_id)
+        with self._guard(f"trial {trial_id}: replay"), self._session() as session:
+            config_json = self._get(session, trial_id).config_json
+            rows = session.execute(
+                select(FrameRecord.frame, FrameRecord.t_s, FrameRecord.status,
+                       FrameRecord.max_f_N, FrameRecord.message_json)
+                .where(FrameRecord.trial_id == trial_id)
+                .order_by(FrameRecord.t_s, FrameRecord.id)).all()
+            images = session.execute(
+                select(ImageRecord.id, ImageRecord.frame).where(ImageRecord.trial_id == trial_id)
+                .order_by(ImageRecord.frame, ImageRecord.id)).all()
+            contacts = session.execute(
+                select(ContactRecord.x_mm, ContactRecord.y_mm, ContactRecord.f_N)
+                .where(ContactRecord.trial_id == trial_id)).all()
+        frames = [json.loads(m) if m else {"type": "frame", "frame": f, "t_s": t,
+                                           "status": st, "max_f_N": mf, "contacts": []}
+                  for f, t, st, mf, m in rows]
+        config = json.loads(config_json) if config_json else {}
+        walls = config.get("walls_mm") or []
+        return {"trial": asdict(info), "frames": frames,
+                "images": [{"id": int(i), "frame": int(f)} for i, f in images],
+                "walls_mm": walls, "cf_limit_N": config.get("safety", {}).get("cf_limit_N"),
+                "cf_map": _trial_cf_map(walls, contacts, cf_map_bin_mm)}
+
+    def replay_image(self, trial_id: int, image_id: int) -> str:
+        """One replay image: the "image" message's JSON; TrialNotFound if the trial has no
+        image of that id."""
+        with self._guard(f"trial {trial_id}: image {image_id}"), self._session() as session:
+            text = session.scalar(select(ImageRecord.message_json).where(
+                ImageRecord.trial_id == trial_id, ImageRecord.id == image_id))
+        if text is None:
+            self.get_trial(trial_id)  # names a missing trial first
+            raise TrialNotFound(f"trial {trial_id}: no image {image_id}")
+        return str(text)
 
     def write_archive(self, trial_id: int, out: IO[bytes]) -> None:
         """The whole trial as one zip into `out`: its four CSVs (as the downloads),
