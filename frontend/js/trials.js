@@ -4,6 +4,7 @@
 // paper's Table I (researcher). Rows are updated in place, so buttons never vanish under a click.
 
 import { fixed, isoShort, newtons, setText } from "./format.js";
+import { Replay } from "./replay.js";
 
 const CSV_TABLES = ["contacts", "frames", "resultant", "robot"];
 const REFRESH_MS = 3000;
@@ -31,6 +32,7 @@ function el(tag, attrs = {}, text) {
 export class Trials {
   constructor(api, els, toast) {
     this.api = api;
+    this.replay = null;   // the replay panel, built at the first Replay click
     this.els = els;
     this.toast = toast;
     this.role = null;
@@ -181,11 +183,16 @@ export class Trials {
     const start = el("button", { type: "button", class: "btn small", "data-testid": "trial-start" }, "Start");
     const stop = el("button", { type: "button", class: "btn small", "data-testid": "trial-stop" }, "Stop");
     const remove = el("button", { type: "button", class: "btn small danger-ghost", "data-testid": "trial-delete" }, "Delete");
+    const replay = el("button", { type: "button", class: "btn small", "data-testid": "replay-open" }, "Replay");
+    replay.addEventListener("click", () => {
+      this.replay ??= Replay.after(this.els.list.closest("section"), this.api, this.toast);
+      this.replay.open(t.id);
+    });
     start.addEventListener("click", () => this.action(t.id, "start"));
     stop.addEventListener("click", () => this.action(t.id, "stop"));
     remove.addEventListener("click", () => this.remove(t.id));
     const csv = el("div", { class: "csv" });
-    actions.append(start, stop, remove, csv);
+    actions.append(start, stop, replay, remove, csv);
     const links = [];
     for (const table of CSV_TABLES) {
       const a = el("a", { href: `/api/trials/${t.id}/${table}.csv`, download: `trial-${t.id}-${table}.csv`,
@@ -200,7 +207,7 @@ export class Trials {
     csv.append(archive);
     links.push(archive);
     tr.append(actions);
-    return { tr, cells, start, stop, remove, links, trial: t };
+    return { tr, cells, start, stop, replay, remove, links, trial: t };
   }
 
   _updateRow(row, t) {
@@ -227,6 +234,8 @@ export class Trials {
     row.start.disabled = !operator || t.status !== "created";
     row.stop.disabled = !operator || t.status !== "recording";
     row.remove.disabled = !operator || t.status === "recording";
+    row.replay.disabled = t.status !== "stopped" && t.status !== "interrupted";
+    row.replay.title = row.replay.disabled ? "A trial replays once it is stopped" : "Replay what was recorded";
     row.remove.title = !operator ? "Only the operator can delete a trial"
       : t.status === "recording" ? "Stop the trial before deleting it" : "Delete this trial and its data";
     const researcher = this.role === "researcher";

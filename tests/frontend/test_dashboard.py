@@ -422,6 +422,56 @@ def test_a_trial_is_archived_by_the_researcher_and_deleted_by_the_operator(dashb
     assert op.get(f"/api/trials/{trial['id']}").status_code == 404
 
 
+def test_a_stopped_trial_replays_its_overlay_images_and_chart(dashboard, service, artifacts):
+    service.insertion_between(90.0, 200.0)  # contacts in every frame
+    op = service.api("operator")
+    trial = op.post("/api/trials", json={"target": "RCCA", "guidewire": "stiff-035",
+                                         "operator": "replay test"}).json()
+    assert op.post(f"/api/trials/{trial['id']}/start").status_code == 200
+    service.jog_for(2.5, 0.0, 90.0)  # the tip turns: the overlay changes along the trial
+    assert op.post(f"/api/trials/{trial['id']}/stop").status_code == 200
+    replay = service.api("viewer").get(f"/api/trials/{trial['id']}/replay").json()
+    assert len(replay["frames"]) >= 5 and replay["images"], (len(replay["frames"]),
+                                                             replay["images"])
+    page = dashboard("viewer").page  # any role replays
+    button = _trial_row(page, trial["id"]).get_by_test_id("replay-open")
+    button.wait_for(timeout=10_000)
+    deadline = time.monotonic() + 10.0
+    while button.is_disabled():  # the list refreshes: now stopped
+        assert time.monotonic() < deadline, "replay stays disabled for a stopped trial"
+        page.wait_for_timeout(100)  # polling with a deadline
+    button.click()
+    panel = by_id(page, "replay-panel")
+    panel.wait_for(state="visible", timeout=10_000)
+    assert panel.get_attribute("data-trial-id") == str(trial["id"])
+    first = replay["frames"][0]["frame"]
+    assert panel.get_attribute("data-frame") == str(first)
+    canvas = by_id(page, "replay-canvas")
+    page.wait_for_timeout(300)  # two animation frames: the first frame drawn (then compared)
+    before = canvas.screenshot()
+    scrub = by_id(page, "replay-scrub")
+    scrub.focus()
+    page.keyboard.press("End")  # the slider to the last frame
+    last = replay["frames"][-1]["frame"]
+    deadline = time.monotonic() + 10.0
+    while panel.get_attribute("data-frame") != str(last):
+        assert time.monotonic() < deadline, panel.get_attribute("data-frame")
+        page.wait_for_timeout(50)  # polling with a deadline
+    assert f"frame {last}" in by_id(page, "replay-time").inner_text()
+    page.wait_for_timeout(300)  # the scrubbed frame drawn
+    assert canvas.screenshot() != before  # another overlay (and image) is shown
+    page.screenshot(path=str(artifacts / "dashboard-replay.png"))
+    # play from the start at 4x: the frames advance on their own
+    scrub.focus()
+    page.keyboard.press("Home")
+    by_id(page, "replay-speed").select_option("4")
+    by_id(page, "replay-play").click()
+    deadline = time.monotonic() + 15.0
+    while panel.get_attribute("data-frame") == str(first):
+        assert time.monotonic() < deadline, "playing does not advance"
+        page.wait_for_timeout(50)  # polling with a deadline
+
+
 def _wait_status(service: Service, trial_id: int, status: str) -> dict[str, Any]:
     deadline = time.monotonic() + 10.0
     while True:
