@@ -4,7 +4,7 @@
 // requestAnimationFrame, at most once per frame and only when something changed.
 
 import { PALETTE } from "./colors.js";
-import { newtons } from "./format.js";
+import { megapascals, newtons } from "./format.js";
 
 const WINDOW_S = 30;
 const MAX_CONTACT_SERIES = 10;
@@ -127,7 +127,7 @@ export class Charts {
     this.stress = [st.map((r) => r[0]), st.map((r) => r[1])];
     this.stressContacts = (frame.contacts || []).map((c) => c.s_mm).filter((s) => s != null);
     if (this.stressNote) {
-      const text = frame.max_stress_MPa != null ? `max ${frame.max_stress_MPa.toFixed(0)} MPa · frame ${frame.frame}` : `frame ${frame.frame}: ${frame.status}`;
+      const text = frame.max_stress_MPa != null ? `max ${megapascals(frame.max_stress_MPa)} MPa · frame ${frame.frame}` : `frame ${frame.frame}: ${frame.status}`;
       if (this.stressNote.textContent !== text) this.stressNote.textContent = text;
     }
     this.dirty.stress = true;

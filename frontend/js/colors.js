@@ -1,5 +1,7 @@
 // The force colour scale: blue (0) -> cyan -> green -> yellow -> orange -> red (at the CF limit);
-// above the limit magenta. Every colour stays visible on the dark background.
+// above the limit magenta. Every colour stays visible on the dark background. The live view's
+// arrows and the wall map colour contact forces on the same scale (forceColor): one contact
+// has one colour in both.
 
 const STOPS = [
   [0.0, [43, 131, 186]],
@@ -32,6 +34,18 @@ export function scaleGradient(ctx, x0, y0, x1, y1) {
   const g = ctx.createLinearGradient(x0, y0, x1, y1);
   for (const [t, c] of STOPS) g.addColorStop(t, `rgb(${c.join(", ")})`);
   return g;
+}
+
+/** The one colour scale of contact force, shared by the live view's arrows and the wall map:
+ * 0 N (blue) to the CF limit (red), above the limit magenta. `limitN` null (before the hello):
+ * `fallbackN` spans the scale instead. */
+export function forceScaleMax(limitN, fallbackN = 1) {
+  return limitN != null && limitN > 0 ? limitN : fallbackN > 0 ? fallbackN : 1;
+}
+
+/** The colour of a contact force (N) on the shared scale (0 .. forceScaleMax). */
+export function forceColor(fN, limitN, fallbackN) {
+  return scaleColor((fN ?? 0) / forceScaleMax(limitN, fallbackN));
 }
 
 /** Distinct series colours for the per-contact CF tracks. */

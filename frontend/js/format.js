@@ -10,6 +10,25 @@ export function newtons(value) {
   return value.toFixed(4);
 }
 
+/** The maximal-CF readout of a frame: "—" without a frame or a force (a frame that is not ok),
+ * "no contact" for an ok frame without contacts (not a measured 0 N), else the force in N. */
+export function maxCfText(frame) {
+  if (!frame) return "—";
+  if (frame.status === "ok" && !(frame.contacts && frame.contacts.length)) return "no contact";
+  return newtons(frame.max_f_N ?? (frame.status === "ok" ? 0 : null));
+}
+
+/** A stress in MPa with two significant digits below 10 MPa (0.23, 4.6) and whole MPa above
+ * (12, 480), so a small stress does not round to "0" (null: "—"). */
+export function megapascals(value) {
+  if (value == null || !Number.isFinite(value)) return "—";
+  const a = Math.abs(value);
+  if (a === 0) return "0";
+  if (a >= 10) return value.toFixed(0);
+  if (a < 1e-4) return value.toExponential(1);
+  return value.toFixed(Math.min(4, Math.max(1, 1 - Math.floor(Math.log10(a)))));
+}
+
 /** A number with `digits` decimals, "—" for null/NaN. */
 export function fixed(value, digits = 1) {
   if (value == null || !Number.isFinite(value)) return "—";

@@ -1,15 +1,24 @@
 // The live view canvas: the newest camera image (JPEG, drawn in mm through its mm_per_px and
 // origin), the vessel walls of the hello, the decimated centerline, every contact with a force
-// arrow (length ~ sqrt of the force, colour by magnitude against the CF limit) labelled with
-// its id and value in N, the tip; the maximal CF stands out. Newest data wins: messages only
+// arrow (length ~ sqrt of the force, colour on the shared force scale 0 .. CF limit of
+// colors.js, as in the wall map) labelled with its id and value in N, the tip; the maximal CF
+// stands out. The legend states the colour scale and the arrows' length scale, in N, and the
+// frame of the arrows (the image's: x right, y down). Newest data wins: messages only
 // replace state, render() draws on requestAnimationFrame when something changed.
 
-import { scaleColor, scaleGradient } from "./colors.js";
+import { OVER_LIMIT, forceColor, forceScaleMax, scaleGradient } from "./colors.js";
 import { newtons } from "./format.js";
 import { View2D, autoSize, bounds } from "./view2d.js";
 
 const ARROW_MIN_PX = 14;
 const ARROW_LIMIT_PX = 90;   // the arrow of a force at the CF limit
+
+/** An arrow's length in CSS px for a force fN against the CF limit: ARROW_MIN_PX at 0 N,
+ * ARROW_LIMIT_PX at the limit, growing with the square root of the force (capped at 2x). */
+export function arrowLengthPx(fN, limitN) {
+  const t = Math.min(Math.max((fN ?? 0) / forceScaleMax(limitN), 0), 2);
+  return ARROW_MIN_PX + (ARROW_LIMIT_PX - ARROW_MIN_PX) * Math.sqrt(t);
+}
 
 export class LiveView {
   constructor(canvas) {
@@ -130,29 +139,36 @@ export class LiveView {
       ctx.strokeStyle = "rgba(0, 0, 0, 0.75)"; ctx.lineWidth = 6; ctx.stroke();
       ctx.strokeStyle = "#fff3b0"; ctx.lineWidth = 2.6; ctx.stroke();
     }
+    let tip = null;
     if (frame.tip_mm) {
       const [sx, sy] = v.toScreen(frame.tip_mm[0], frame.tip_mm[1]);
+      tip = [sx, sy];
       ctx.beginPath(); ctx.arc(sx, sy, 6, 0, 2 * Math.PI);
       ctx.fillStyle = "#fff3b0"; ctx.fill();
       ctx.lineWidth = 2; ctx.strokeStyle = "#000"; ctx.stroke();
-      this._label(sx + 9, sy - 9, "tip", "#fff3b0", 13, false);
     }
     const contacts = (frame.contacts || []).filter((c) => c.x_mm != null && c.y_mm != null);
     let maxC = null;
     for (const c of contacts) if (c.f_N != null && (!maxC || c.f_N > maxC.f_N)) maxC = c;
-    const limit = this.limit || 1;
+    const limit = this.limit;
+    let tipArrow = null;   // the unit direction of the arrow at the contact on the tip, if any
+    let tipArrowD = Infinity;
     // the maximal one last, on top
     const order = contacts.filter((c) => c !== maxC);
     if (maxC) order.push(maxC);
     for (const c of order) {
       const f = c.f_N ?? 0;
       const isMax = c === maxC;
-      const color = scaleColor(f / limit);
+      const color = forceColor(f, limit);
       const [sx, sy] = v.toScreen(c.x_mm, c.y_mm);
-      const len = ARROW_MIN_PX + (ARROW_LIMIT_PX - ARROW_MIN_PX) * Math.sqrt(Math.min(f / limit, 2));
+      const len = arrowLengthPx(f, limit);
       const fx = c.fx_N ?? 0, fy = c.fy_N ?? 0;
       const norm = Math.hypot(fx, fy) || 1;
       const ux = fx / norm, uy = fy / norm;
+      if (tip) {
+        const d = Math.hypot(sx - tip[0], sy - tip[1]);
+        if (d < 24 && d < tipArrowD) { tipArrowD = d; tipArrow = [ux, uy]; }
+      }
       // the arrow is the wall's force on the wire, drawn ending at the contact
       const bx = sx - ux * len, by = sy - uy * len;
       if (isMax) {
@@ -166,6 +182,21 @@ export class LiveView {
       const lx = bx + (bx < sx ? -8 : 8), ly = by + (by < sy ? -6 : 14);
       this._label(lx, ly, text, isMax ? "#ffffff" : color, isMax ? 17 : 13, isMax, bx < sx ? "right" : "left");
     }
+    if (tip) this._tipLabel(tip, tipArrow);
+  }
+
+  /** "tip" beside the tip, drawn last; when a contact's arrow ends at the tip, on the far side
+   * of the arrow (the arrow comes from -u: the label goes along +u, clear of its shaft and of
+   * the contact's label at the arrow's tail). */
+  _tipLabel([sx, sy], u) {
+    if (!u) { this._label(sx + 9, sy - 9, "tip", "#fff3b0", 13, false); return; }
+    const [ux, uy] = u;
+    const d = 20;   // clear of the max-CF ring (13 px) and the arrow head
+    const x = sx + ux * d, y = sy + uy * d;
+    const align = ux < -0.3 ? "right" : "left";
+    const lx = align === "right" ? x : ux > 0.3 ? x : x - 10;
+    const ly = uy > 0.3 ? y + 13 : uy < -0.3 ? y : y + 5;
+    this._label(lx, ly, "tip", "#fff3b0", 13, false, align);
   }
 
   _arrow(x0, y0, x1, y1, color, width) {
@@ -199,6 +230,43 @@ export class LiveView {
     ctx.fillText(text, x, y);
   }
 
+  /** The arrows' legend (top right): the colour scale 0 .. CF limit in N (the wall map's too),
+   * magenta above the limit; the length scale (two reference arrows, length ~ sqrt of F); and
+   * the frame of the arrows, the image's (x right, y down). */
+  _drawLegend() {
+    const { ctx, width: W } = this;
+    const lim = this.limit;
+    const limText = lim != null ? newtons(lim) : "?";
+    const lw = 196, ox = 8, lx = W - lw - 16 - ox, ly = 10;
+    const boxW = lw + 2 * ox + 4, boxH = 118;
+    ctx.fillStyle = "rgba(0,0,0,0.68)"; ctx.fillRect(lx - ox, ly - 4, boxW, boxH);
+    ctx.textAlign = "left"; ctx.textBaseline = "alphabetic";
+    ctx.fillStyle = "#e6edf3"; ctx.font = "700 12px system-ui, sans-serif";
+    ctx.fillText("contact force (N)", lx, ly + 10);
+    // colour: 0 .. limit, then the over-limit swatch
+    const gy = ly + 16, gw = lw - 22;
+    ctx.fillStyle = scaleGradient(ctx, lx, 0, lx + gw, 0); ctx.fillRect(lx, gy, gw, 10);
+    ctx.fillStyle = OVER_LIMIT; ctx.fillRect(lx + gw + 4, gy, 18, 10);
+    ctx.fillStyle = "#fff"; ctx.font = "600 11px system-ui, sans-serif";
+    ctx.fillText("0", lx, gy + 22);
+    ctx.textAlign = "right";
+    ctx.fillText(`${limText} limit`, lx + gw, gy + 22);
+    ctx.fillText(">", lx + lw - 4, gy + 22);
+    ctx.textAlign = "left";
+    // length: reference arrows at a quarter of the limit and at the limit, one under the other
+    const ay = gy + 36;
+    const refs = lim != null ? [lim / 4, lim] : [];
+    refs.forEach((f, i) => {
+      const y = ay + i * 15, len = arrowLengthPx(f, lim);
+      this._arrow(lx, y, lx + len, y, forceColor(f, lim), 3);
+      ctx.textAlign = "left"; ctx.fillStyle = "#fff"; ctx.font = "600 11px system-ui, sans-serif";
+      ctx.fillText(`${newtons(f)} N`, lx + len + 6, y + 4);
+    });
+    ctx.fillStyle = "#cfd8e3"; ctx.font = "600 11px system-ui, sans-serif";
+    ctx.fillText("length ∝ √F · wall force on wire", lx, ay + 36);
+    ctx.fillText("image frame: x →, y ↓", lx, ay + 50);
+  }
+
   _drawHud(frame) {
     const { ctx, width: W, height: H } = this;
     ctx.textAlign = "left"; ctx.textBaseline = "alphabetic";
@@ -213,15 +281,7 @@ export class LiveView {
     ctx.font = "600 13px system-ui, sans-serif";
     ctx.fillText(`${mm >= 1 ? mm : mm.toFixed(1)} mm`, 24 + px, H - 14);
 
-    // colour legend of the arrows
-    const lw = 150, lx = W - lw - 16, ly = 12;
-    ctx.fillStyle = "rgba(0,0,0,0.6)"; ctx.fillRect(lx - 8, ly - 4, lw + 16, 42);
-    ctx.fillStyle = scaleGradient(ctx, lx, 0, lx + lw, 0); ctx.fillRect(lx, ly, lw, 10);
-    ctx.fillStyle = "#fff"; ctx.font = "600 12px system-ui, sans-serif";
-    ctx.fillText("0", lx, ly + 26);
-    ctx.textAlign = "right";
-    ctx.fillText(`${this.limit != null ? newtons(this.limit) : "?"} N limit`, lx + lw, ly + 26);
-    ctx.textAlign = "left";
+    this._drawLegend();
 
     // frame status
     let status = "waiting for frames…";

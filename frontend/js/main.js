@@ -4,7 +4,7 @@
 import { Alarms } from "./alarms.js";
 import { Api } from "./api.js";
 import { Charts } from "./charts.js";
-import { fixed, newtons, setText } from "./format.js";
+import { fixed, maxCfText, megapascals, newtons, setText } from "./format.js";
 import { JogPad } from "./jogpad.js";
 import { LiveView } from "./liveview.js";
 import { RobotPanel } from "./robot.js";
@@ -77,14 +77,18 @@ class Readout {
     if (!this.dirty) return;
     this.dirty = false;
     const f = this.frame;
-    setText($("max-cf-value"), f ? newtons(f.max_f_N ?? (f.status === "ok" ? 0 : null)) : "—");
+    // an ok frame without contacts says so: "0.0000 N" in large type read as a measured zero
+    const cfText = maxCfText(f);
+    const noContact = cfText === "no contact";
+    setText($("max-cf-value"), cfText);
+    $("max-cf").classList.toggle("no-contact", noContact);
     setText($("cf-limit"), this.limit != null ? `${newtons(this.limit)} N` : "—");
     setText($("n-contacts"), f ? (f.status === "ok" ? String(f.contacts.length) : f.status.replace("_", " ")) : "—");
     setText($("ft-f"), this.ft ? `${newtons(this.ft.f_N)} N` : "—");
     setText($("ft-tare-info"), this.ft ? tareText(this.ft) : "—");
     const sum = f && f.sum_fx_N != null ? Math.hypot(f.sum_fx_N, f.sum_fy_N) : null;
     setText($("sum-f"), sum != null ? `${newtons(sum)} N` : "—");
-    setText($("max-stress"), f && f.max_stress_MPa != null ? `${fixed(f.max_stress_MPa, 0)} MPa` : "—");
+    setText($("max-stress"), f && f.max_stress_MPa != null ? `${megapascals(f.max_stress_MPa)} MPa` : "—");
     setText($("latency"), f && f.latency_ms != null ? `${fixed(f.latency_ms, 0)} ms` : "—");
     // the bar spans 0 .. 1.25 x limit; the white mark is the limit
     const frac = f && this.limit ? Math.min(1, (f.max_f_N || 0) / (1.25 * this.limit)) : 0;
@@ -107,9 +111,20 @@ async function signIn() {
   return token;
 }
 
+/** Keep --sticky-h at the height of the sticky top bar (with its banner and alarm lines), so
+ * the first row of the grid (live view, readout, robot, jog) fills the rest of the window. */
+function trackStickyHeight() {
+  const sticky = document.querySelector(".sticky");
+  const apply = () => document.documentElement.style.setProperty(
+    "--sticky-h", `${Math.ceil(sticky.getBoundingClientRect().height)}px`);
+  new ResizeObserver(apply).observe(sticky);
+  apply();
+}
+
 function start(token) {
   $("signin").hidden = true;
   $("app").hidden = false;
+  trackStickyHeight();
   const toast = toaster();
   let socket = null;
   let jog = null;
@@ -192,6 +207,9 @@ function start(token) {
     stats.role = role;
     setText($("role"), role || "…");
     jog.setRole(role); robot.setRole(role); trials.setRole(role);
+    // the report by target is the researcher's: the other roles would only see that it needs
+    // the researcher token
+    $("report-panel").hidden = role !== "researcher";
     capture.disabled = role !== "operator";
     tare.disabled = role !== "operator";
     tare.title = role === "operator" ? "Average the unloaded F/T sensor for 1 s and subtract it (the wire must not touch the wall)"

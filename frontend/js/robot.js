@@ -1,4 +1,5 @@
-// Robot telemetry (insertion, rotation, velocities, state, jog / insert_blocked / e-stop flags)
+// Robot telemetry (insertion, rotation, velocities, state, jog / insert_blocked / e-stop flags,
+// each shown only while it holds)
 // and the e-stop (any role, always visible) and its reset (operator).
 
 import { fixed, setText } from "./format.js";
@@ -49,6 +50,10 @@ export class RobotPanel {
     const state = r.estop ? "e-stop" : r.state || "—";
     setText(e.state, state);
     e.state.className = `pill ${r.estop ? "estop" : r.state || ""}`;
+    // the chips show only while their condition holds (a greyed chip read as active)
+    e.flagJog.hidden = !r.jog_active;
+    e.flagBlocked.hidden = !r.insert_blocked;
+    e.flagEstop.hidden = !r.estop;
     e.flagJog.classList.toggle("on", Boolean(r.jog_active));
     e.flagBlocked.classList.toggle("on", Boolean(r.insert_blocked));
     e.flagBlocked.classList.toggle("bad", Boolean(r.insert_blocked));

@@ -1,10 +1,10 @@
 // The wall force map: the vessel wall of the hello, and per wall bin the maximal contact force
-// seen this trial (cf_map messages), coloured on a scale from 0 to the largest value shown,
-// with a legend in N. "Clear" hides what has been seen so far on this screen (bins show again
+// seen this trial (cf_map messages), coloured on the live view's force scale (colors.js
+// forceColor: 0 N to the CF limit, magenta above), with a legend in N. "Clear" hides what has been seen so far on this screen (bins show again
 // when their force rises above the value they had); the service itself starts the map afresh
 // when a trial starts (an emptier map drops the local baseline).
 
-import { scaleColor, scaleGradient } from "./colors.js";
+import { OVER_LIMIT, forceColor, forceScaleMax, scaleGradient } from "./colors.js";
 import { newtons } from "./format.js";
 import { View2D, autoSize, bounds } from "./view2d.js";
 
@@ -98,13 +98,15 @@ export class WallMap {
     const bins = this._bins();
     let top = 0;
     for (const b of bins) if (b[2] > top) top = b[2];
-    const scaleMax = niceCeil(top);
+    // the shared scale: 0 .. the CF limit (before the hello: the largest value shown)
+    const fallback = niceCeil(top);
+    const scaleMax = forceScaleMax(this.limit, fallback);
     const r = Math.max(3.5, Math.min(9, v.k * 0.9));
     bins.sort((a, b) => a[2] - b[2]);  // strongest drawn last, on top
     for (const [x, y, f] of bins) {
       const [sx, sy] = v.toScreen(x, y);
       ctx.beginPath(); ctx.arc(sx, sy, r, 0, 2 * Math.PI);
-      ctx.fillStyle = scaleColor(f / scaleMax); ctx.fill();
+      ctx.fillStyle = forceColor(f, this.limit, fallback); ctx.fill();
     }
     const max = this.map && this.map.max;
     if (max && max.f_N > 0 && bins.length) {
@@ -117,7 +119,7 @@ export class WallMap {
       ctx.fillStyle = "rgba(0,0,0,0.7)"; ctx.fillRect(sx + r + 6, sy - 10, tw + 8, 20);
       ctx.fillStyle = "#fff"; ctx.fillText(text, sx + r + 10, sy + 5);
     }
-    this._legend(W - legendW + 16, 18, 16, H - 46, scaleMax);
+    this._legend(W - legendW + 16, 32, 16, H - 84, scaleMax, this.limit != null);
     let msg = `${bins.length} bin(s) hit${this.baseline ? " since Clear" : ""}`;
     if (!this.connected) msg = "offline";
     else if (!this.map) msg = "waiting for the map…";
@@ -129,8 +131,12 @@ export class WallMap {
     }
   }
 
-  _legend(x, y, w, h, scaleMax) {
+  _legend(x, y, w, h, scaleMax, isLimit) {
     const { ctx } = this;
+    // above the limit: the magenta swatch over the bar
+    ctx.fillStyle = OVER_LIMIT; ctx.fillRect(x, y - 16, w, 10);
+    ctx.font = "600 12px system-ui, sans-serif"; ctx.textAlign = "left";
+    ctx.fillStyle = "#e6edf3"; ctx.fillText(isLimit ? "> limit" : ">", x + w + 6, y - 7);
     ctx.fillStyle = scaleGradient(ctx, 0, y + h, 0, y);
     ctx.fillRect(x, y, w, h);
     ctx.strokeStyle = "#9aa7b8"; ctx.lineWidth = 1; ctx.strokeRect(x + 0.5, y + 0.5, w - 1, h - 1);
@@ -141,6 +147,9 @@ export class WallMap {
       ctx.fillRect(x + w, yy - 0.5, 4, 1);
       ctx.fillText(newtons(scaleMax * t), x + w + 6, yy + 4);
     }
-    ctx.fillText("CF (N)", x - 4, y + h + 20);
+    ctx.fillText("CF (N)", x - 4, y + h + 18);
+    ctx.fillStyle = "#9aa7b8"; ctx.font = "600 10.5px system-ui, sans-serif";
+    ctx.fillText(isLimit ? "0 … CF limit," : "0 … max shown", x - 12, y + h + 32);
+    if (isLimit) ctx.fillText("as the live view", x - 12, y + h + 44);
   }
 }

@@ -668,9 +668,11 @@ def test_dashboard_screenshot_for_the_readme(dashboard, service, artifacts):
         page.screenshot(path=str(artifacts / "dashboard-trial.png"))
         shot = artifacts / "dashboard-trial-full.png"  # every panel: the README's picture
         page.screenshot(path=str(shot), full_page=True)
-        for name in ("cf-chart", "resultant-chart", "stress-chart", "wall-map",
-                     "report-by-target"):
+        for name in ("cf-chart", "resultant-chart", "stress-chart", "wall-map"):
             by_id(page, name).screenshot(path=str(artifacts / f"{name}.png"))
+        # the report is the researcher's (the operator's page does not show it)
+        by_id(dashboard("researcher").page, "report-by-target").screenshot(
+            path=str(artifacts / "report-by-target.png"))
     finally:
         op.post(f"/api/trials/{trial.json()['id']}/stop")
     assert shot.stat().st_size > 20_000

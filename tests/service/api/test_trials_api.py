@@ -5,8 +5,8 @@ import csv
 import io
 import json
 import math
-import zipfile
 import time
+import zipfile
 from datetime import datetime
 
 import numpy as np
