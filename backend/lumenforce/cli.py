@@ -229,7 +229,7 @@ def serve(
         server = rig.server.model_copy(update={k: v for k, v in (("host", host), ("port", port))
                                                if v is not None})
         rig = rig.model_copy(update={"server": server})
-    run_service(rig, lambda line: typer.echo(line, err=True))
+    run_service(rig, lambda line: typer.echo(line, err=True), config)
 
 
 @app.command()

@@ -58,6 +58,27 @@ export class Api {
     return type.includes("json") ? response.json() : response.text();
   }
 
+  /** PUT raw text (e.g. an EI CSV) as `contentType` to path + query; the answer's JSON. */
+  async upload(path, text, contentType, query = "", { timeoutMs = 15000 } = {}) {
+    const controller = new AbortController();
+    const timer = setTimeout(() => controller.abort(), timeoutMs);
+    let response;
+    try {
+      response = await fetch(path + query, { method: "PUT", headers: this.headers({ "Content-Type": contentType }),
+        body: text, cache: "no-store", signal: controller.signal });
+    } catch (exc) {
+      throw new ApiError(0, exc.name === "AbortError" ? `PUT ${path}: no answer in ${timeoutMs} ms` : `PUT ${path}: the service is unreachable`);
+    } finally {
+      clearTimeout(timer);
+    }
+    if (!response.ok) {
+      const detail = await detailOf(response);
+      if (response.status === 401) this.onUnauthorized(detail);
+      throw new ApiError(response.status, detail);
+    }
+    return response.json();
+  }
+
   get(path, opts) { return this.request("GET", path, undefined, opts); }
   post(path, body, opts) { return this.request("POST", path, body, opts); }
 

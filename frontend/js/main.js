@@ -8,6 +8,7 @@ import { fixed, maxCfText, megapascals, newtons, setText } from "./format.js";
 import { JogPad } from "./jogpad.js";
 import { LiveView } from "./liveview.js";
 import { RobotPanel } from "./robot.js";
+import { SetupPanel } from "./setup.js";
 import { askForToken, checkToken, forgetToken, storeToken, storedToken, takeTokenFromUrl } from "./session.js";
 import { LiveSocket } from "./socket.js";
 import { recordPaint, stats } from "./stats.js";
@@ -159,6 +160,8 @@ function start(token) {
     note: $("trials-note"), error: $("trial-error"), report: $("report-by-target"),
     reportRefresh: $("report-refresh"), reportNote: $("report-note"),
   }, toast);
+  // the rig's setup, below the trials (the operator changes it; other roles read it)
+  const setup = SetupPanel.after($("trial-list").closest("section"), api, toast);
 
   $("signout").addEventListener("click", () => signOut());
   $("live-fit").addEventListener("click", () => live.fit());
@@ -206,7 +209,7 @@ function start(token) {
   const setRole = (role) => {
     stats.role = role;
     setText($("role"), role || "…");
-    jog.setRole(role); robot.setRole(role); trials.setRole(role);
+    jog.setRole(role); robot.setRole(role); trials.setRole(role); setup.setRole(role);
     // the report by target is the researcher's: the other roles would only see that it needs
     // the researcher token
     $("report-panel").hidden = role !== "researcher";

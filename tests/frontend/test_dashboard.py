@@ -13,7 +13,9 @@ import os
 import re
 import shutil
 import time
+import tomllib
 import zipfile
+from pathlib import Path
 from typing import Any
 
 import pytest
@@ -470,6 +472,69 @@ def test_a_stopped_trial_replays_its_overlay_images_and_chart(dashboard, service
     while panel.get_attribute("data-frame") == str(first):
         assert time.monotonic() < deadline, "playing does not advance"
         page.wait_for_timeout(50)  # polling with a deadline
+
+
+def _wait_text(locator: Any, part: str, timeout_s: float = 15.0) -> str:
+    deadline = time.monotonic() + timeout_s
+    while part not in (text := locator.inner_text()):
+        assert time.monotonic() < deadline, f"{part!r} not in {text!r}"
+        time.sleep(0.05)  # polling with a deadline
+    return text
+
+
+def test_the_operator_sets_up_the_rig_in_the_setup_panel_and_a_viewer_reads_it(
+        dashboard, service, tmp_path):
+    viewer = dashboard("viewer").page
+    by_id(viewer, "setup-panel").wait_for(timeout=10_000)
+    assert by_id(viewer, "setup-cf-limit").is_disabled()
+    assert by_id(viewer, "setup-persist").is_disabled()
+    api = service.api("operator")
+    safety0 = api.get("/api/config/safety").json()
+    guidewire0 = api.get("/api/config/guidewire").json()
+    distance0 = api.get("/api/config/segmentation").json()["contact_distance_px"]
+    page = dashboard("operator").page
+    page.locator('[data-testid="setup-panel"][data-loaded="true"]').wait_for(timeout=15_000)
+    try:
+        # safety: the new limit is in force and said so
+        by_id(page, "setup-cf-limit").fill("0.27")
+        by_id(page, "setup-safety-apply").click()
+        _wait_text(by_id(page, "setup-safety-effect"), "CF limit 0.27 N")
+        assert api.get("/api/config/safety").json()["cf_limit_N"] == 0.27
+        # a bad value is refused naming the key, and nothing changes
+        by_id(page, "setup-cf-limit").fill("500")
+        by_id(page, "setup-safety-apply").click()
+        _wait_text(by_id(page, "setup-safety-effect"), "cf_limit_N")
+        assert api.get("/api/config/safety").json()["cf_limit_N"] == 0.27
+        # guidewire: a library profile, then an uploaded EI CSV
+        by_id(page, "setup-guidewire-select").select_option("super-stiff-035")
+        by_id(page, "setup-guidewire-apply").click()
+        _wait_text(by_id(page, "setup-guidewire-effect"), "super-stiff-035")
+        assert api.get("/api/config/guidewire").json()["profile"] == "super-stiff-035"
+        csv_file = tmp_path / "my-wire.csv"
+        csv_file.write_text("distance_from_tip_mm,ei_Nmm2\n0,4\n50,120\n150,350\n500,350\n")
+        by_id(page, "setup-guidewire-file").set_input_files(str(csv_file))
+        _wait_text(by_id(page, "setup-guidewire-effect"), "uploaded my-wire.csv")
+        assert api.get("/api/config/guidewire").json()["csv"] is True
+        # segmentation: one parameter
+        distance = distance0 + 0.5
+        key_input = page.locator('[data-testid="setup-seg-contact_distance_px"]')
+        key_input.fill(str(distance))
+        by_id(page, "setup-segmentation-apply").click()
+        _wait_text(by_id(page, "setup-segmentation-effect"), "applied: contact_distance_px")
+        assert api.get("/api/config/segmentation").json()["contact_distance_px"] == distance
+        # written back to RIG.toml for the next start
+        by_id(page, "setup-persist").click()
+        note = _wait_text(by_id(page, "setup-panel").locator(".panel-head .hint"), "written to")
+        path = note.split("written to ", 1)[1].rsplit(":", 1)[0]
+        saved = tomllib.loads(Path(path).read_text(encoding="utf-8"))
+        assert saved["safety"]["cf_limit_N"] == 0.27
+        assert saved["segmentation"]["contact_distance_px"] == distance
+        assert Path(saved["guidewire"]["profile"]).name.startswith("my-wire")  # kept in data_dir
+    finally:
+        api.put("/api/config/safety", json=safety0)
+        api.put("/api/config/guidewire", json={"profile": guidewire0["profile"],
+                                               "diameter_mm": guidewire0["diameter_mm"]})
+        api.put("/api/config/segmentation", json={"contact_distance_px": distance0})
 
 
 def _wait_status(service: Service, trial_id: int, status: str) -> dict[str, Any]:

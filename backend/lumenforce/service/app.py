@@ -31,6 +31,7 @@ from lumenforce.service.http_edges import (
     documented_openapi,
 )
 from lumenforce.service.jog import JogStateError, JogValueError
+from lumenforce.service.rig_file import RigFileError
 from lumenforce.service.routes import configuration, docs, ft, health, live, robot, trials
 from lumenforce.service.runtime import Runtime, RuntimeStateError
 from lumenforce.service.storage.errors import (
@@ -58,6 +59,7 @@ ERROR_STATUS: tuple[tuple[type[Exception], int], ...] = (
     (DeviceStateError, status.HTTP_409_CONFLICT),
     (DeviceError, status.HTTP_503_SERVICE_UNAVAILABLE),
     (RuntimeStateError, status.HTTP_409_CONFLICT),
+    (RigFileError, status.HTTP_409_CONFLICT),
     (TrialConfigError, status.HTTP_422_UNPROCESSABLE_CONTENT),
     (FieldError, status.HTTP_422_UNPROCESSABLE_CONTENT),
     (LumenForceError, status.HTTP_400_BAD_REQUEST),

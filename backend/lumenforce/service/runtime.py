@@ -57,6 +57,7 @@ from lumenforce.service.live_analysis import start_fork_server
 from lumenforce.service.loop import LiveLoop
 from lumenforce.service.messages import hello_message, walls_message
 from lumenforce.service.rig_devices import RigDevices, build_devices
+from lumenforce.service.rig_file import write_settings
 from lumenforce.service.storage.db import open_database
 from lumenforce.service.storage.errors import StorageError, UploadStorageError
 from lumenforce.service.storage.recorder import Recorder
@@ -152,6 +153,7 @@ class Runtime:
         self._config_lock = threading.Lock()
         self._trial_lock = threading.Lock()
         self._untared_trial: int | None = None  # started without a tare: its ft_tare alarm
+        self.config_path: Path | None = None  # the RIG.toml it was started with (serve sets it)
         self._safety = config.safety
         self._engine: Engine | None = None
         self._store: TrialStore | None = None
@@ -667,6 +669,29 @@ class Runtime:
                 f"no camera frame within {RECAPTURE_TIMEOUT_S:g} s to capture the roadmap "
                 f"from ({status.message or 'camera ' + ('ok' if status.ok else 'not ok')})")
         return frame.image
+
+    def persist_settings(self) -> dict[str, Any]:
+        """Write the settings in use back into RIG.toml (the --config file; without one
+        data_dir/RIG.toml, which the answer's note says): [safety], [segmentation], and
+        [calibration] and [guidewire] when they were set here (not the twin's defaults)."""
+        path = self.config_path or (self.data_dir / "RIG.toml")
+        s = self.settings
+        seg = {k: v for k, v in s.segmentation.model_dump(mode="json").items()
+               if k not in READ_ONLY_SEGMENTATION_KEYS}
+        sections: dict[str, dict[str, Any]] = {
+            "safety": {"cf_limit_N": self._safety.cf_limit_N,
+                       "stop_on_limit": self._safety.stop_on_limit},
+            "segmentation": seg}
+        if s.calibration_source not in ("twin", "camera"):
+            cal = s.calibration.model_dump(mode="json")
+            sections["calibration"] = {k: cal.get(k) for k in ("mm_per_px", "homography", "file")}
+        if s.guidewire_source != "twin":
+            sections["guidewire"] = s.guidewire.model_dump(mode="json")
+        written = write_settings(path, sections)
+        note = ("" if self.config_path is not None else
+                f"the service was started without --config: start it with --config {path} "
+                "to use these settings")
+        return {"path": str(path), "written": written, "note": note}
 
     def safety_info(self) -> dict[str, Any]:
         return {"cf_limit_N": self._safety.cf_limit_N,

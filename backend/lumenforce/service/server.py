@@ -7,6 +7,7 @@ from __future__ import annotations
 import errno
 import socket
 from collections.abc import Callable
+from pathlib import Path
 
 import uvicorn
 
@@ -66,13 +67,15 @@ def bind_socket(host: str, port: int) -> socket.socket:
     return sock
 
 
-def run_service(rig: RigConfig, echo: Callable[[str], None]) -> None:
+def run_service(rig: RigConfig, echo: Callable[[str], None],
+                config_path: Path | None = None) -> None:
     """Run the service on rig until it is stopped (SIGINT/SIGTERM), echoing where it runs
     and, once the port answers, the dashboard URLs with the role tokens."""
     from lumenforce.service.app import create_app
     from lumenforce.service.runtime import Runtime
 
     runtime = Runtime(rig)
+    runtime.config_path = config_path  # where the dashboard's settings are written back
     runtime.lock_data_dir()  # a second service on this folder stops here, naming the first
     try:
         sock = bind_socket(rig.server.host, rig.server.port)

@@ -9,6 +9,7 @@ from lumenforce.service.auth import Role
 V, OP, R = Role.viewer, Role.operator, Role.researcher
 ALL = (V, OP, R)
 NO_TRIAL = 987654  # no such trial: an authorised call gets a 404, never a 401/403
+NO_IMAGE = 987653  # nor such a replay image
 
 # (method, path, json body, roles allowed)
 ROUTES = [
@@ -25,6 +26,8 @@ ROUTES = [
     ("GET", f"/api/trials/{NO_TRIAL}/resultant.csv", None, (R,)),
     ("GET", f"/api/trials/{NO_TRIAL}/robot.csv", None, (R,)),
     ("GET", f"/api/trials/{NO_TRIAL}/archive.zip", None, (R,)),
+    ("GET", f"/api/trials/{NO_TRIAL}/replay", None, ALL),
+    ("GET", f"/api/trials/{NO_TRIAL}/replay/images/{NO_IMAGE}", None, ALL),
     ("GET", "/api/reports/by-target", None, (R,)),
     ("GET", "/api/robot", None, ALL),
     ("POST", "/api/robot/jog", {"insertion_mm_s": 0.0, "rotation_deg_s": 0.0}, (OP,)),
@@ -41,6 +44,8 @@ ROUTES = [
     ("PUT", "/api/config/segmentation", {"contact_distance_px": 3.0}, (OP,)),
     ("POST", "/api/config/roadmap", None, (OP,)),
     ("GET", "/api/config/safety", None, ALL),
+    ("GET", "/api/config/guidewire/library", None, ALL),
+    ("POST", "/api/config/persist", None, (OP,)),
     ("PUT", "/api/config/safety", {"cf_limit_N": 0.3, "stop_on_limit": True}, (OP,)),
 ]
 
@@ -49,7 +54,8 @@ def test_the_table_covers_every_api_route(service):
     """Every route of the OpenAPI schema is in the table (and documented there)."""
     paths = service.client.get("/openapi.json").json()["paths"]
     app_routes = {(m.upper(), p) for p, ops in paths.items() for m in ops}
-    table = {(m, p.replace(str(NO_TRIAL), "{trial_id}")) for m, p, _, _ in ROUTES}
+    table = {(m, p.replace(str(NO_TRIAL), "{trial_id}").replace(str(NO_IMAGE), "{image_id}"))
+             for m, p, _, _ in ROUTES}
     assert app_routes == table
 
 

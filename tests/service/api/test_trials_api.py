@@ -6,8 +6,10 @@ import io
 import json
 import math
 import time
+import tomllib
 import zipfile
 from datetime import datetime
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -244,3 +246,29 @@ def test_the_replay_has_the_frames_drawn_the_images_and_the_trials_wall_map(serv
         assert replay["cf_map"]["max"]["f_N"] == pytest.approx(max(forces), rel=1e-6)
     else:
         assert replay["cf_map"]["max"] is None
+
+
+def test_the_library_lists_the_profiles_and_persist_writes_the_settings_to_rig_toml(service):
+    client, op = service.client, service.auth(OP)
+    library = client.get("/api/config/guidewire/library", headers=service.auth(Role.viewer))
+    by_name = {p["name"]: p for p in library.json()}
+    assert "stiff-035" in by_name["zipwire-stiff-035"]["aliases"]
+    assert by_name["super-stiff-035"]["measured_from_tip_mm"] == 80.0
+    assert by_name["super-stiff-035"]["ei_profile"][-1][1] == pytest.approx(1848.8, abs=0.1)
+    before = client.get("/api/config/safety", headers=op).json()
+    try:
+        assert client.put("/api/config/safety", json={"cf_limit_N": 0.21, "stop_on_limit": False},
+                          headers=op).status_code == 200
+        answer = client.post("/api/config/persist", headers=op)
+        assert answer.status_code == 200, answer.text
+        saved = answer.json()
+        assert "safety.cf_limit_N" in saved["written"] and "--config" in saved["note"]
+        rig = tomllib.loads(Path(saved["path"]).read_text())
+        assert rig["safety"] == {"cf_limit_N": 0.21, "stop_on_limit": False}
+        segmentation = client.get("/api/config/segmentation", headers=op).json()
+        assert rig["segmentation"] == {k: v for k, v in segmentation.items()
+                                       if v is not None and k != "roadmap"}  # None: unset
+        assert client.post("/api/config/persist",
+                           headers=service.auth(Role.viewer)).status_code == 403
+    finally:
+        client.put("/api/config/safety", json=before, headers=op)

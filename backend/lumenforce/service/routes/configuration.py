@@ -71,6 +71,30 @@ _GUIDEWIRE_BODY: dict[str, Any] = {"requestBody": {"required": True, "content": 
     "application/json": {"schema": GuidewireProfileIn.model_json_schema()}}}}
 
 
+@router.get("/guidewire/library", summary="The built-in guidewire profiles")
+def guidewire_library(_: Viewer) -> list[dict[str, Any]]:
+    """Every built-in profile with its short names, what it is, where its numbers come from
+    (which part is measured, which assumed) and its EI table (distance from the tip mm,
+    N mm^2), for picking one and plotting it."""
+    aliases: dict[str, list[str]] = {}
+    for short, name in ALIASES.items():
+        aliases.setdefault(name, []).append(short)
+    return [{"name": p.name, "aliases": sorted(aliases.get(p.name, [])),
+             "description": p.description, "source": p.source, "provenance": p.provenance,
+             "measured_from_tip_mm": p.measured_from_tip_mm, "diameter_mm": p.diameter_mm,
+             "ei_profile": [list(row) for row in p.ei_profile]} for p in PROFILES.values()]
+
+
+@router.post("/persist", responses={409: {"model": Problem, "description": "RIG.toml cannot "
+                                                 "be read, written, or would not be valid"}},
+             summary="Write the settings in use back into RIG.toml")
+def persist(runtime: RuntimeDep, _: Operator) -> dict[str, Any]:
+    """[safety], [segmentation], and [calibration] / [guidewire] when they were set here,
+    into the RIG.toml the service was started with (comments and other sections kept; the
+    old file kept as RIG.toml.bak), so that a restart keeps them."""
+    return runtime.persist_settings()
+
+
 @router.put("/guidewire", response_model=GuidewirePublic, responses=_BAD,
             openapi_extra=_GUIDEWIRE_BODY, summary="Set the guidewire profile")
 async def put_guidewire(request: Request, runtime: RuntimeDep, _: Operator,
