@@ -36,12 +36,25 @@ export class Api {
       init.headers["Content-Type"] = "application/json";
       init.body = JSON.stringify(body);
     }
+    const response = await this._fetch(method, path, init, timeoutMs);
+    if (response.status === 204) return null;
+    const type = response.headers.get("content-type") || "";
+    return type.includes("json") ? response.json() : response.text();
+  }
+
+  /** PUT raw text (e.g. an EI CSV) as `contentType` to path + query; the answer's JSON. */
+  async upload(path, text, contentType, query = "", { timeoutMs = 15000 } = {}) {
+    const init = { method: "PUT", headers: this.headers({ "Content-Type": contentType }), body: text, cache: "no-store" };
+    return (await this._fetch("PUT", path + query, init, timeoutMs)).json();
+  }
+
+  /** fetch with a timeout; an error status becomes an ApiError with the service's detail. */
+  async _fetch(method, path, init, timeoutMs) {
     const controller = new AbortController();
     const timer = setTimeout(() => controller.abort(), timeoutMs);
-    init.signal = controller.signal;
     let response;
     try {
-      response = await fetch(path, init);
+      response = await fetch(path, { ...init, signal: controller.signal });
     } catch (exc) {
       throw new ApiError(0, exc.name === "AbortError" ? `${method} ${path}: no answer in ${timeoutMs} ms`
         : `${method} ${path}: the service is unreachable`);
@@ -53,30 +66,7 @@ export class Api {
       if (response.status === 401) this.onUnauthorized(detail);
       throw new ApiError(response.status, detail);
     }
-    if (response.status === 204) return null;
-    const type = response.headers.get("content-type") || "";
-    return type.includes("json") ? response.json() : response.text();
-  }
-
-  /** PUT raw text (e.g. an EI CSV) as `contentType` to path + query; the answer's JSON. */
-  async upload(path, text, contentType, query = "", { timeoutMs = 15000 } = {}) {
-    const controller = new AbortController();
-    const timer = setTimeout(() => controller.abort(), timeoutMs);
-    let response;
-    try {
-      response = await fetch(path + query, { method: "PUT", headers: this.headers({ "Content-Type": contentType }),
-        body: text, cache: "no-store", signal: controller.signal });
-    } catch (exc) {
-      throw new ApiError(0, exc.name === "AbortError" ? `PUT ${path}: no answer in ${timeoutMs} ms` : `PUT ${path}: the service is unreachable`);
-    } finally {
-      clearTimeout(timer);
-    }
-    if (!response.ok) {
-      const detail = await detailOf(response);
-      if (response.status === 401) this.onUnauthorized(detail);
-      throw new ApiError(response.status, detail);
-    }
-    return response.json();
+    return response;
   }
 
   get(path, opts) { return this.request("GET", path, undefined, opts); }

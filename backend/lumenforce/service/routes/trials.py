@@ -103,30 +103,38 @@ def _chunks(spool: IO[bytes], size: int = 256 * 1024) -> Iterator[bytes]:
         spool.close()
 
 
-def _csv(runtime: RuntimeDep, trial_id: int, table: Table) -> StreamingResponse:
-    """The whole CSV is written out first (a worker thread; 0.5 s for a 10-minute trial), so
-    that a database that fails half way is a 503 naming the cause, never a 200 that stops
-    in the middle of the table."""
-    lines = runtime.store.csv_lines(trial_id, table)  # checks the trial first
+def _spooled(write: Any, what: str, media_type: str, filename: str) -> StreamingResponse:
+    """write(spool) is run to the end first (a worker thread), so that a database that fails
+    half way is a 503 naming the cause, never a 200 that stops in the middle of the file."""
     spool = tempfile.SpooledTemporaryFile(max_size=SPOOL_IN_MEMORY_BYTES)  # noqa: SIM115
     try:
         try:
-            for line in lines:
-                spool.write((line if line.endswith("\n") else line + "\n").encode())
+            write(spool)
         except SQLAlchemyError as exc:
-            raise StorageError(f"trial {trial_id}: {table}.csv cannot be read from the "
-                               f"database ({type(exc).__name__}: {exc})") from None
+            raise StorageError(f"{what} cannot be read from the database "
+                               f"({type(exc).__name__}: {exc})") from None
         except OSError as exc:
-            raise UploadStorageError.of(exc, f"trial {trial_id}: {table}.csv") from None
+            raise UploadStorageError.of(exc, what) from None
         size = spool.tell()
         spool.seek(0)
     except BaseException:
         spool.close()
         raise
     return StreamingResponse(
-        _chunks(spool), media_type="text/csv",
-        headers={"Content-Disposition": f'attachment; filename="trial-{trial_id}-{table}.csv"',
+        _chunks(spool), media_type=media_type,
+        headers={"Content-Disposition": f'attachment; filename="{filename}"',
                  "Content-Length": str(size)})
+
+
+def _csv(runtime: RuntimeDep, trial_id: int, table: Table) -> StreamingResponse:
+    """The whole CSV, written out first (0.5 s for a 10-minute trial)."""
+    lines = runtime.store.csv_lines(trial_id, table)  # checks the trial first
+
+    def write(spool: IO[bytes]) -> None:
+        for line in lines:
+            spool.write((line if line.endswith("\n") else line + "\n").encode())
+    return _spooled(write, f"trial {trial_id}: {table}.csv", "text/csv",
+                    f"trial-{trial_id}-{table}.csv")
 
 
 _CSV: Responses = {200: {"content": {"text/csv": {}}, "description": "CSV, header first"},
@@ -166,24 +174,9 @@ def robot_csv(trial_id: TrialId, runtime: RuntimeDep, _: Researcher) -> Streamin
 def trial_archive(trial_id: TrialId, runtime: RuntimeDep, _: Researcher) -> StreamingResponse:
     """Its CSVs, its summary, what it is and the settings it was recorded with, in one zip
     (written out first, as the CSVs, so a failing database is a 503, never half a file)."""
-    spool = tempfile.SpooledTemporaryFile(max_size=SPOOL_IN_MEMORY_BYTES)  # noqa: SIM115
-    try:
-        try:
-            runtime.store.write_archive(trial_id, spool)
-        except SQLAlchemyError as exc:
-            raise StorageError(f"trial {trial_id}: its archive cannot be read from the "
-                               f"database ({type(exc).__name__}: {exc})") from None
-        except OSError as exc:
-            raise UploadStorageError.of(exc, f"trial {trial_id}: archive") from None
-        size = spool.tell()
-        spool.seek(0)
-    except BaseException:
-        spool.close()
-        raise
-    return StreamingResponse(
-        _chunks(spool), media_type="application/zip",
-        headers={"Content-Disposition": f'attachment; filename="trial-{trial_id}.zip"',
-                 "Content-Length": str(size)})
+    runtime.store.get_trial(trial_id)  # a missing trial is a 404 first
+    return _spooled(lambda spool: runtime.store.write_archive(trial_id, spool),
+                    f"trial {trial_id}: archive", "application/zip", f"trial-{trial_id}.zip")
 
 
 @router.get("/trials/{trial_id}/replay", responses=_NOT_FOUND,
