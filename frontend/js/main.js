@@ -42,6 +42,7 @@ function showThroughput(el, loop) {
     text = `Behind the camera: ${rate}, limited by ${why}; the newest frame is shown`;
   }
   el.textContent = text;
+  el.title = text;  // the line is cut to one line on narrow screens
   el.classList.toggle("behind", behind);
   el.hidden = false;
 }

@@ -191,7 +191,7 @@ def trial_replay(trial_id: TrialId, runtime: RuntimeDep, _: Viewer) -> Response:
 
 @router.get("/trials/{trial_id}/replay/images/{image_id}", responses=_NOT_FOUND,
             summary="One camera image of a trial's replay (an image message)")
-def trial_replay_image(trial_id: TrialId, image_id: Annotated[int, Path(ge=1)],
+def trial_replay_image(trial_id: TrialId, image_id: Annotated[int, Path(ge=1, le=2**62)],
                        runtime: RuntimeDep, _: Viewer) -> Response:
     return Response(runtime.store.replay_image(trial_id, image_id),
                     media_type="application/json",
