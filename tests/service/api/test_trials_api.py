@@ -198,9 +198,15 @@ def test_the_archive_holds_the_whole_trial_and_the_settings_it_was_recorded_with
     assert f"trial-{trial_id}.zip" in response.headers["content-disposition"]
     archive = zipfile.ZipFile(io.BytesIO(response.content))
     stem = f"trial-{trial_id}"
-    assert sorted(archive.namelist()) == sorted(
+    names = archive.namelist()
+    images = sorted(n for n in names if n.startswith(f"{stem}/images/"))
+    assert sorted(set(names) - set(images)) == sorted(
         f"{stem}/{name}" for name in ("contacts.csv", "frames.csv", "resultant.csv", "robot.csv",
                                       "summary.json", "trial.json", "config.json"))
+    replay = service.client.get(f"/api/trials/{trial_id}/replay",
+                                headers=service.auth(RES)).json()
+    assert images == [f"{stem}/images/frame-{i['frame']:06d}.jpg" for i in replay["images"]]
+    assert images and archive.read(images[0])[:3] == b"\xff\xd8\xff"  # JPEG files
     for table in ("contacts", "frames", "resultant", "robot"):  # the downloads, byte for byte
         download = service.client.get(f"/api/trials/{trial_id}/{table}.csv",
                                       headers=service.auth(RES)).text

@@ -10,6 +10,7 @@ the problem.
 
 from __future__ import annotations
 
+import base64
 import json
 import math
 import threading
@@ -330,8 +331,9 @@ class TrialStore:
 
     def write_archive(self, trial_id: int, out: IO[bytes]) -> None:
         """The whole trial as one zip into `out`: its four CSVs (as the downloads),
-        summary.json, trial.json (what it is) and config.json (the settings it was recorded
-        with; absent for trials recorded before they were kept, which trial.json says)."""
+        summary.json, trial.json (what it is), config.json (the settings it was recorded
+        with; absent for trials recorded before they were kept, which trial.json says) and
+        images/frame-N.jpg (the replay's camera images)."""
         info = self.get_trial(trial_id)
         with self._guard(f"trial {trial_id}: archive"), self._session() as session:
             config_json = self._get(session, trial_id).config_json
@@ -349,6 +351,22 @@ class TrialStore:
             archive.writestr(f"{stem}/trial.json", json.dumps(described, indent=2))
             if config_json:
                 archive.writestr(f"{stem}/config.json", config_json)
+            for frame, message in self._images(trial_id):  # the replay's camera images
+                archive.writestr(f"{stem}/images/frame-{frame:06d}.jpg",
+                                 base64.b64decode(json.loads(message)["jpeg_b64"]),
+                                 compress_type=zipfile.ZIP_STORED)  # JPEG: compressed already
+
+    def _images(self, trial_id: int) -> Iterator[tuple[int, str]]:
+        """(frame, image message JSON) of a trial's replay images, in frame order."""
+        with self._guard(f"trial {trial_id}: images"), self._session() as session:
+            ids = list(session.scalars(select(ImageRecord.id).where(
+                ImageRecord.trial_id == trial_id).order_by(ImageRecord.frame, ImageRecord.id)))
+        for start in range(0, len(ids), 50):  # a few MB at a time, not the whole trial
+            with self._guard(f"trial {trial_id}: images"), self._session() as session:
+                rows = session.execute(select(ImageRecord.frame, ImageRecord.message_json).where(
+                    ImageRecord.id.in_(ids[start:start + 50])).order_by(
+                    ImageRecord.frame, ImageRecord.id)).all()
+            yield from ((int(f), str(m)) for f, m in rows)
 
     def report_by_target(self, rig: str | None = None) -> list[dict[str, Any]]:
         """Table I: per target artery with stopped or interrupted trials (of one rig), n_trials,
