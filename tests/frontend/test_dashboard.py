@@ -32,7 +32,7 @@ NUMBER = re.compile(r"[-+]?\d+(?:\.\d+)?")
 # A small copy of the live canvas (drawImage works for 2d and WebGL canvases), as bytes,
 # plus how many distinct colours it has: enough to tell "drawn" and "changed".
 CANVAS_SAMPLE_JS = """(canvas) => {
-  const w = 200, h = Math.max(1, Math.round(200 * canvas.height / Math.max(1, canvas.width)));
+  const w = 200, h = 112;  // a fixed sample grid: a canvas resized by the layout still compares
   const c = document.createElement('canvas'); c.width = w; c.height = h;
   const g = c.getContext('2d'); g.drawImage(canvas, 0, 0, w, h);
   const d = g.getImageData(0, 0, w, h).data;

@@ -26,6 +26,7 @@ class FakeRecorder:
         self.frames: list[tuple[int, dict, list]] = []
         self.resultant: list[tuple[int, dict]] = []
         self.robot: list[tuple[int, dict]] = []
+        self.images: list[tuple[int, int, dict]] = []
 
     def add_frame(self, trial_id, frame_row, contacts):
         self.frames.append((trial_id, frame_row, contacts))
@@ -35,6 +36,9 @@ class FakeRecorder:
 
     def add_robot(self, trial_id, row):
         self.robot.append((trial_id, row))
+
+    def add_image(self, trial_id, frame, message_json):
+        self.images.append((trial_id, frame, json.loads(message_json)))
 
 
 class FlakyCamera:
@@ -132,6 +136,11 @@ async def test_the_loop_publishes_records_and_raises_the_cf_alarm(twin):
     robot_t = np.array([row["t_s"] for tid, row in recorder.robot if tid == 5])
     assert np.all(np.diff(robot_t) > 0)
     assert recorder.frames[-1][2] and set(recorder.frames[-1][2][0]) >= {"contact_id", "f_N"}
+    # each frame row keeps the message drawn (the replay's), the images their frame
+    drawn = json.loads(recorder.frames[-1][1]["message_json"])
+    assert drawn["type"] == "frame" and drawn["frame"] == recorder.frames[-1][1]["frame"]
+    assert all(tid == 5 and m["type"] == "image" and m["frame"] == f
+               for tid, f, m in recorder.images)
     stats = loop.stats()
     # rates are for `lumenforce bench service`, not for a test on a shared machine
     assert stats["frames"] >= n_frames and stats["camera_fps"] == pytest.approx(30.0)
