@@ -124,14 +124,12 @@ export class SetupPanel {
       return `applied: ${Object.keys(changes).join(", ")}`;
     }));
 
-    this.persist.addEventListener("click", () => this._do(this.noteEl(), async () => {
+    this.persist.addEventListener("click", () => this._do(this.note, async () => {
       const r = await this.api.post("/api/config/persist");
       this.toast(`Written to ${r.path}${r.note ? ` (${r.note})` : ""}`);
       return `written to ${r.path}: ${r.written.length} settings`;
     }));
   }
-
-  noteEl() { return this.note; }
 
   _box(title, children) {
     const box = el("div", { class: "setup-box" });

@@ -174,7 +174,6 @@ def robot_csv(trial_id: TrialId, runtime: RuntimeDep, _: Researcher) -> Streamin
 def trial_archive(trial_id: TrialId, runtime: RuntimeDep, _: Researcher) -> StreamingResponse:
     """Its CSVs, its summary, what it is and the settings it was recorded with, in one zip
     (written out first, as the CSVs, so a failing database is a 503, never half a file)."""
-    runtime.store.get_trial(trial_id)  # a missing trial is a 404 first
     return _spooled(lambda spool: runtime.store.write_archive(trial_id, spool),
                     f"trial {trial_id}: archive", "application/zip", f"trial-{trial_id}.zip")
 
