@@ -42,10 +42,16 @@ export class Api {
     return type.includes("json") ? response.json() : response.text();
   }
 
-  /** PUT raw text (e.g. an EI CSV) as `contentType` to path + query; the answer's JSON. */
-  async upload(path, text, contentType, query = "", { timeoutMs = 15000 } = {}) {
-    const init = { method: "PUT", headers: this.headers({ "Content-Type": contentType }), body: text, cache: "no-store" };
+  /** PUT a body (text, a File or Blob) as `contentType` to path + query; the answer's JSON. */
+  async upload(path, body, contentType, query = "", { timeoutMs = 15000 } = {}) {
+    const init = { method: "PUT", headers: this.headers({ "Content-Type": contentType }), body, cache: "no-store" };
     return (await this._fetch("PUT", path + query, init, timeoutMs)).json();
+  }
+
+  /** POST a FormData (multipart; the browser sets its boundary) to path + query; the JSON. */
+  async form(path, formData, query = "", { timeoutMs = 60000 } = {}) {
+    const init = { method: "POST", headers: this.headers(), body: formData, cache: "no-store" };
+    return (await this._fetch("POST", path + query, init, timeoutMs)).json();
   }
 
   /** fetch with a timeout; an error status becomes an ApiError with the service's detail. */
@@ -72,16 +78,15 @@ export class Api {
   get(path, opts) { return this.request("GET", path, undefined, opts); }
   post(path, body, opts) { return this.request("POST", path, body, opts); }
 
+  /** GET `path` with the bearer header as a Blob (an image, a download). */
+  async blob(path, { timeoutMs = 60000 } = {}) {
+    const init = { method: "GET", headers: this.headers(), cache: "no-store" };
+    return (await this._fetch("GET", path, init, timeoutMs)).blob();
+  }
+
   /** Fetch `path` with the bearer header and save it as `filename` (a Blob URL download). */
   async download(path, filename) {
-    let response;
-    try {
-      response = await fetch(path, { headers: this.headers(), cache: "no-store" });
-    } catch {
-      throw new ApiError(0, `GET ${path}: the service is unreachable`);
-    }
-    if (!response.ok) throw new ApiError(response.status, await detailOf(response));
-    const blob = await response.blob();
+    const blob = await this.blob(path, { timeoutMs: 600_000 });
     const url = URL.createObjectURL(blob);
     const a = document.createElement("a");
     a.href = url;

@@ -1,6 +1,7 @@
 // Rig setup in the dashboard (the operator changes it; other roles see it read-only): safety
 // (CF limit, stop on limit), guidewire (a library profile, or an EI CSV upload; its EI
-// plotted), calibration (a scale, or a calibration JSON upload), the roadmap (capture now) and
+// plotted), calibration (a scale, a calibration JSON upload, or checkerboard images the service
+// calibrates), the roadmap (capture now, or upload an empty-vessel image) and
 // the segmentation parameters. Every change goes through the same REST routes, and so the same
 // validation as RIG.toml; the answer (or the error naming the key) is shown beside it. "Write to
 // RIG.toml" keeps the settings in use for the next start.
@@ -84,26 +85,59 @@ export class SetupPanel {
     this.mmPerPx = el("input", { type: "number", step: "0.001", min: "0.001", "data-testid": "setup-calibration-mm" });
     const calApply = el("button", { type: "button", class: "btn small", "data-testid": "setup-calibration-apply" }, "Apply scale");
     this.calFile = el("input", { type: "file", accept: ".json,application/json", "data-testid": "setup-calibration-file" });
+    this.boardImages = el("input", { type: "file", accept: "image/*", multiple: "", "data-testid": "setup-checkerboard-files" });
+    this.board = el("input", { type: "text", value: "9x6", pattern: "\\d+x\\d+", "data-testid": "setup-checkerboard-board" });
+    this.squareMm = el("input", { type: "number", step: "0.01", min: "0.05", max: "200", value: "10", "data-testid": "setup-checkerboard-square" });
+    const calibrate = el("button", { type: "button", class: "btn small", "data-testid": "setup-checkerboard-run" }, "Calibrate from images");
     this.calEffect = el("div", { class: "hint", "data-testid": "setup-calibration-effect" });
     const capture = el("button", { type: "button", class: "btn small", "data-testid": "setup-roadmap-capture" }, "Capture roadmap now");
-    grid.append(this._box("Calibration and roadmap", [field("scale (mm per px)", this.mmPerPx), calApply,
-      field("or upload a calibration JSON ({\"mm_per_px\"} or {\"homography\"})", this.calFile), capture, this.calEffect]));
+    this.roadmapFile = el("input", { type: "file", accept: "image/png,image/jpeg,image/bmp,image/tiff", "data-testid": "setup-roadmap-file" });
+    this.roadmapEffect = el("div", { class: "hint", "data-testid": "setup-roadmap-effect" });
+    this.roadmapImage = el("img", { alt: "the roadmap in use", "data-testid": "setup-roadmap-image", style: "width:100%;max-height:140px;object-fit:contain;background:#000;border-radius:6px" });
+    grid.append(this._box("Calibration", [field("scale (mm per px)", this.mmPerPx), calApply,
+      field("or upload a calibration JSON (lumenforce calibrate's, or {\"mm_per_px\"} / {\"homography\"})", this.calFile),
+      field("or checkerboard images (the first lies on the phantom plane; ≥ 3 for the lens)", this.boardImages),
+      field("inner corners (cols x rows)", this.board), field("square (mm)", this.squareMm), calibrate, this.calEffect]));
+    grid.append(this._box("Roadmap (the empty vessel)", [this.roadmapImage, capture,
+      field("or upload an image at the camera's size", this.roadmapFile), this.roadmapEffect]));
     calApply.addEventListener("click", () => this._do(this.calEffect, async () => {
       const r = await this.api.request("PUT", "/api/config/calibration", { mm_per_px: Number(this.mmPerPx.value) });
-      return `calibration: ${r.kind}, ${fixed(r.mm_per_px_nominal, 4)} mm/px (${r.source})`;
+      return this._calibrationText(r);
     }));
     this.calFile.addEventListener("change", () => this._do(this.calEffect, async () => {
       const file = this.calFile.files[0];
       if (!file) return "";
+      const text = await file.text();
       let body;
-      try { body = JSON.parse(await file.text()); } catch (exc) { throw new Error(`${file.name}: not JSON (${exc.message})`); }
-      const r = await this.api.request("PUT", "/api/config/calibration", body);
-      return `calibration from ${file.name}: ${r.kind}, ${fixed(r.mm_per_px_nominal, 4)} mm/px`;
+      try { body = JSON.parse(text); } catch (exc) { throw new Error(`${file.name}: not JSON (${exc.message})`); }
+      const r = body && typeof body === "object" && "homography_px_to_mm" in body
+        ? await this.api.upload("/api/config/calibration/file", text, "application/json", `?name=${encodeURIComponent(file.name)}`)
+        : await this.api.request("PUT", "/api/config/calibration", body);
+      return `from ${file.name}: ${this._calibrationText(r)}`;
     }));
-    capture.addEventListener("click", () => this._do(this.calEffect, async () => {
+    calibrate.addEventListener("click", () => this._do(this.calEffect, async () => {
+      const files = [...this.boardImages.files];
+      if (!files.length) throw new Error("choose one or more checkerboard images first");
+      const form = new FormData();
+      for (const f of files) form.append("images", f, f.name);
+      setText(this.calEffect, `calibrating from ${files.length} image${files.length > 1 ? "s" : ""}…`);
+      const query = `?board=${encodeURIComponent(this.board.value.trim())}&square_mm=${encodeURIComponent(this.squareMm.value)}`;
+      const r = await this.api.form("/api/config/calibration/checkerboard", form, query);
+      return `calibrated from ${r.images} image${r.images > 1 ? "s" : ""}: reprojection RMS ${fixed(r.rms_px, 3)} px, `
+        + `plane ${fixed(r.plane_rms_mm, 3)} mm, ${r.lens_model ? "lens model fitted" : "no lens model (< 3 images)"}; ${this._calibrationText(r)}`;
+    }));
+    capture.addEventListener("click", () => this._do(this.roadmapEffect, async () => {
       if (!window.confirm("Take the live camera's next frame as the roadmap (the empty vessel)? Retract the wire first.")) return "";
       const r = await this.api.post("/api/config/roadmap", undefined, { timeoutMs: 10000 });
-      return `roadmap captured (${r.width_px}×${r.height_px} px)${r.wire_px > 0 ? `, but it shows a wire (${r.wire_px} px)` : ""}`;
+      this._showRoadmapImage();
+      return this._roadmapText("captured", r);
+    }));
+    this.roadmapFile.addEventListener("change", () => this._do(this.roadmapEffect, async () => {
+      const file = this.roadmapFile.files[0];
+      if (!file) return "";
+      const r = await this.api.upload("/api/config/roadmap", file, file.type || "application/octet-stream", `?name=${encodeURIComponent(file.name)}`, { timeoutMs: 30000 });
+      this._showRoadmapImage();
+      return this._roadmapText(`uploaded ${file.name}`, r);
     }));
 
     // segmentation
@@ -161,23 +195,49 @@ export class SetupPanel {
 
   async load() {
     try {
-      const [safety, gw, library, cal, seg] = await Promise.all([
+      const [safety, gw, library, cal, seg, roadmap] = await Promise.all([
         this.api.get("/api/config/safety"), this.api.get("/api/config/guidewire"),
         this.api.get("/api/config/guidewire/library"), this.api.get("/api/config/calibration"),
-        this.api.get("/api/config/segmentation")]);
+        this.api.get("/api/config/segmentation"), this.api.get("/api/config/roadmap")]);
+      setText(this.roadmapEffect, this._roadmapText(`from ${this._fileName(roadmap.source)}, ${new Date(roadmap.captured_unix_s * 1000).toLocaleTimeString()}`, roadmap));
+      this._showRoadmapImage();
       this.cfLimit.value = String(safety.cf_limit_N);
       this.stopOnLimit.checked = Boolean(safety.stop_on_limit);
       this.library = library;
       this.profile.replaceChildren(...library.map((p) => el("option", { value: p.name, title: p.provenance }, `${p.name}${p.aliases.length ? ` (${p.aliases.join(", ")})` : ""}`)));
       this._showGuidewire(gw);
       this.mmPerPx.value = cal.mm_per_px != null ? String(cal.mm_per_px) : String(cal.mm_per_px_nominal ?? "");
-      setText(this.calEffect, `calibration: ${cal.kind}, ${fixed(cal.mm_per_px_nominal, 4)} mm/px (${cal.source})`);
+      setText(this.calEffect, this._calibrationText(cal));
       this._showSegmentation(seg);
       setText(this.safetyEffect, `CF limit ${safety.cf_limit_N} N; above it insertion ${safety.stop_on_limit ? "stops" : "goes on (alarm only)"}`);
       this.root.dataset.loaded = "true";
     } catch (exc) {
       setText(this.note, `setup unavailable: ${exc.message}`);
     }
+  }
+
+  _fileName(path) { return String(path).split(/[\\/]/).pop(); }
+
+  /** The roadmap in use, as a thumbnail (fetched with the token header, shown by Blob URL). */
+  async _showRoadmapImage() {
+    try {
+      const url = URL.createObjectURL(await this.api.blob("/api/config/roadmap/image"));
+      const old = this.roadmapImage.src;
+      this.roadmapImage.src = url;
+      this.roadmapImage.dataset.loaded = "true";
+      if (old.startsWith("blob:")) URL.revokeObjectURL(old);
+    } catch (exc) {
+      this.roadmapImage.alt = `the roadmap image is unavailable: ${exc.message}`;
+    }
+  }
+
+  _calibrationText(cal) {
+    const what = cal.kind === "file" ? `file ${this._fileName(cal.file)}` : cal.kind;
+    return `calibration in use: ${what}, ${fixed(cal.mm_per_px_nominal, 4)} mm/px (${cal.source})`;
+  }
+
+  _roadmapText(how, r) {
+    return `roadmap ${how} (${r.width_px}×${r.height_px} px)${r.wire_px > 0 ? `, but it shows a wire (${r.wire_px} px): its walls are hidden there` : "; the walls follow it"}`;
   }
 
   _showGuidewire(gw) {

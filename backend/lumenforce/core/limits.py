@@ -51,6 +51,8 @@ FRICTION_MU = Bound(0.0, 1.0, "")
 
 # imaging
 MM_PER_PX = Bound(1e-3, 10.0, "mm/px", "a microscope to a wide-angle view")
+CHECKER_SQUARE_MM = Bound(0.05, 200.0, "mm", "a printed micro-board to an A3 sheet's squares")
+CHECKERBOARD_IMAGES = Bound(1, 50, "images", "one view (the plane) to a thorough lens survey")
 IMAGE_PX = Bound(0.0, 20000.0, "px", "a pixel coordinate")
 BLUR_KSIZE_PX = Bound(1, 31, "px", "odd; larger blurs the 4-10 px wire away")
 MORPH_KERNEL_PX = Bound(0, 31, "px")

@@ -96,6 +96,11 @@ def load_calibration(path: StrPath) -> Calibration:
         raise CalibrationFileError(path, None, "no such calibration file") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise CalibrationFileError(path, None, f"cannot read ({exc})") from None
+    return parse_calibration(text, path)
+
+
+def parse_calibration(text: str, path: StrPath) -> Calibration:
+    """A calibration from its JSON text; errors name `path` (the file or upload) and the key."""
     try:
         data = json.loads(text)
     except json.JSONDecodeError as exc:
@@ -144,30 +149,46 @@ def parse_board(text: str) -> tuple[int, int]:
     return int(m[1]), int(m[2])
 
 
+def decode_gray(data: bytes, name: StrPath) -> np.ndarray:
+    """An image file's bytes as 8-bit gray (CalibrationFileError naming `name` if not)."""
+    img = (cv2.imdecode(np.frombuffer(data, dtype=np.uint8), cv2.IMREAD_GRAYSCALE)
+           if data else None)
+    if img is None:
+        raise CalibrationFileError(name, None, "cannot read image (unsupported or corrupt)")
+    return img
+
+
+def calibrate_images(images: list[np.ndarray], names: list[str], board: str,
+                     square_mm: float) -> CalibrationResult:
+    """Calibrate from decoded checkerboard images (the first = the phantom plane); errors name
+    the image by `names`. The one calibration both `lumenforce calibrate` and the service's
+    checkerboard upload use."""
+    nx_ny = parse_board(board)
+    if not images:
+        raise CalibrationError("no images given: need >= 1 checkerboard image (>= 3 for "
+                               "lens distortion)")
+    for img, name in zip(images, names, strict=True):
+        if img.shape != images[0].shape:
+            raise CalibrationFileError(name, None, f"image size {img.shape[1]}x{img.shape[0]} "
+                                       f"differs from {names[0]} "
+                                       f"({images[0].shape[1]}x{images[0].shape[0]})")
+    try:
+        return calibrate_checkerboard(images, nx_ny, square_mm)
+    except BoardNotFoundError as exc:
+        missing = ", ".join(names[i] for i in exc.indices)
+        raise BoardNotFoundError(exc.indices, f"checkerboard with {nx_ny[0]}x{nx_ny[1]} inner "
+                                 f"corners not found in {missing}") from None
+
+
 def run_calibrate(image_paths: list[Path], board: str, square_mm: float,
                   out: StrPath) -> CalibrationResult:
     """Read checkerboard images, calibrate (first image = phantom plane), write ``out``."""
-    nx_ny = parse_board(board)
-    if not image_paths:
-        raise CalibrationError("no images given: need >= 1 checkerboard image (>= 3 for "
-                               "lens distortion)")
+    parse_board(board)
     images: list[np.ndarray] = []
     for p in image_paths:
         if not Path(p).is_file():
             raise CalibrationFileError(p, None, "no such image file")
-        img = cv2.imread(str(p), cv2.IMREAD_GRAYSCALE)
-        if img is None:
-            raise CalibrationFileError(p, None, "cannot read image (unsupported or corrupt)")
-        if images and img.shape != images[0].shape:
-            raise CalibrationFileError(p, None, f"image size {img.shape[1]}x{img.shape[0]} "
-                                       f"differs from {image_paths[0]} "
-                                       f"({images[0].shape[1]}x{images[0].shape[0]})")
-        images.append(img)
-    try:
-        result = calibrate_checkerboard(images, nx_ny, square_mm)
-    except BoardNotFoundError as exc:
-        names = ", ".join(str(image_paths[i]) for i in exc.indices)
-        raise BoardNotFoundError(exc.indices, f"checkerboard with {nx_ny[0]}x{nx_ny[1]} inner "
-                                 f"corners not found in {names}") from None
+        images.append(decode_gray(Path(p).read_bytes(), p))
+    result = calibrate_images(images, [str(p) for p in image_paths], board, square_mm)
     save_calibration(out, result)
     return result

@@ -54,7 +54,8 @@ class ServerConfig(_Section):
     port: int = Field(default=8000, ge=0, le=65535)
     data_dir: Path = Path("./lumenforce-data")
     database_url: str = ""
-    max_upload_bytes: int = Field(default=1_000_000, gt=0, le=1_000_000_000)
+    # checkerboard images and roadmaps are camera frames: a few MB each
+    max_upload_bytes: int = Field(default=50_000_000, gt=0, le=1_000_000_000)
     rig_name: str = Field(default_factory=lambda: socket.gethostname()[:100] or "rig",
                           min_length=1, max_length=100, pattern=r"^[A-Za-z0-9][A-Za-z0-9 ._-]*$")
 

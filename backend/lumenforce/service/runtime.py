@@ -19,12 +19,10 @@ printed here: `lumenforce serve` shows the URL and tokens.
 from __future__ import annotations
 
 import math
-import re
 import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, replace
-from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -44,9 +42,17 @@ from lumenforce.analysis.config import (
 from lumenforce.analysis.pipeline import FrameAnalyzer, build_analyzer
 from lumenforce.analysis.video import read_image_gray
 from lumenforce.core import limits
+from lumenforce.core.calibration import Calibration
 from lumenforce.core.fem.kernels import warm_up
 from lumenforce.devices.protocols import Camera, DeviceError, DeviceStatus, ForceSensor, Robot
 from lumenforce.errors import FieldError, LumenForceError
+from lumenforce.io.calibration_json import (
+    calibrate_images,
+    decode_gray,
+    load_calibration,
+    parse_calibration,
+    save_calibration,
+)
 from lumenforce.io.profile_csv import CsvFormatError, read_ei_profile_csv
 from lumenforce.service.auth import Role, Tokens
 from lumenforce.service.config import RigConfig, SafetyConfig
@@ -58,8 +64,14 @@ from lumenforce.service.loop import LiveLoop
 from lumenforce.service.messages import hello_message, walls_message
 from lumenforce.service.rig_devices import RigDevices, build_devices
 from lumenforce.service.rig_file import write_settings
+from lumenforce.service.setup_uploads import (
+    bytes_writer,
+    frame_size_problem,
+    keep_upload,
+    upload_path,
+)
 from lumenforce.service.storage.db import open_database
-from lumenforce.service.storage.errors import StorageError, UploadStorageError
+from lumenforce.service.storage.errors import StorageError
 from lumenforce.service.storage.recorder import Recorder
 from lumenforce.service.storage.store import TrialInfo, TrialStore
 from lumenforce.service.twin_rig import make_twin, twin_trial_config
@@ -122,6 +134,7 @@ def _factory(settings: AnalysisSettings, built: FrameAnalyzer) -> Callable[[], F
 
 
 Section = TypeVar("Section")
+R = TypeVar("R")
 
 
 def _required(key: str, value: Section | None, driver: str, what: str) -> Section:
@@ -165,6 +178,7 @@ class Runtime:
         self._monitor: MonitorWatchdog | None = None
         self._settings: AnalysisSettings | None = None
         self._walls_mm: list[np.ndarray] = []
+        self._roadmap_wire_px = 0  # wire pixels the analyzer found in the roadmap in use
 
     # -- life cycle -------------------------------------------------------------------------
     def start(self) -> None:
@@ -195,6 +209,7 @@ class Runtime:
                                       self._safety.stop_on_limit)
             self._settings = self._initial_settings()
             analyzer = self._settings.analyzer()
+            self._roadmap_wire_px = int(np.count_nonzero(analyzer.roadmap_wire))
             self._walls_mm = self._walls_of(analyzer)
             self._loop = self._make_loop(analyzer)
             loop = self._loop
@@ -540,6 +555,7 @@ class Runtime:
         analyzer = settings.analyzer()
         self.loop.set_analyzer_factory(_factory(settings, analyzer))
         self._settings = settings
+        self._roadmap_wire_px = int(np.count_nonzero(analyzer.roadmap_wire))
         return analyzer
 
     def calibration_info(self) -> dict[str, Any]:
@@ -587,32 +603,71 @@ class Runtime:
                           name: str | None = None) -> dict[str, Any]:
         """An uploaded EI profile CSV: checked by the io.profile_csv reader (CsvFormatError
         naming the line and column), kept in data_dir/guidewires/, then used."""
-        folder = self.data_dir / "guidewires"
-        stem = re.sub(r"[^A-Za-z0-9_.-]+", "-", name or "uploaded").strip("-.") or "uploaded"
-        stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%S%fZ")
-        path = folder / f"{stem.removesuffix('.csv')}-{stamp}.csv"
-        tmp = path.with_suffix(".upload")
+        path = upload_path(self.data_dir / "guidewires", name, "uploaded", ".csv")
+
+        def check(tmp: Path) -> None:
+            try:
+                read_ei_profile_csv(tmp)
+            except CsvFormatError as exc:
+                raise CsvFormatError("EI CSV upload", exc.line, exc.column, exc.reason) from None
+
+        keep_upload(path, bytes_writer(data), check, "EI CSV upload")
+        return self._use_upload(path, lambda: self._set_guidewire(str(path), diameter_mm, "api"))
+
+    def _use_upload(self, path: Path, use: Callable[[], R]) -> R:
+        """use() a kept upload; if it is refused (e.g. the analyzer cannot be built with it)
+        the file goes again."""
         try:
-            folder.mkdir(parents=True, exist_ok=True)
-            tmp.write_bytes(data)
-        except OSError as exc:
-            tmp.unlink(missing_ok=True)
-            raise UploadStorageError.of(exc, f"EI CSV upload ({folder})") from None
-        try:
-            read_ei_profile_csv(tmp)
-        except CsvFormatError as exc:
-            tmp.unlink(missing_ok=True)
-            raise CsvFormatError("EI CSV upload", exc.line, exc.column, exc.reason) from None
-        try:
-            tmp.replace(path)
-        except OSError as exc:
-            tmp.unlink(missing_ok=True)
-            raise UploadStorageError.of(exc, f"EI CSV upload ({path})") from None
-        try:
-            return self._set_guidewire(str(path), diameter_mm, "api")
+            return use()
         except BaseException:
             path.unlink(missing_ok=True)
             raise
+
+    def set_calibration_file(self, data: bytes, name: str | None = None) -> dict[str, Any]:
+        """An uploaded calibration JSON (the format `lumenforce calibrate` writes), checked by
+        the same reader as [calibration] file, kept in data_dir/calibrations/, then used."""
+        label = f"calibration upload {name or ''}".strip()
+        path = upload_path(self.data_dir / "calibrations", name, "calibration", ".json")
+
+        def check(tmp: Path) -> None:
+            self._check_calibration_size(parse_calibration(tmp.read_text(encoding="utf-8",
+                                                                         errors="replace"),
+                                                           label), label)
+
+        keep_upload(path, bytes_writer(data), check, label)
+        return self._use_upload(path, lambda: self._use_calibration_file(path))
+
+    def calibrate_checkerboard(self, images: list[tuple[str, bytes]], board: str,
+                               square_mm: float) -> dict[str, Any]:
+        """Calibrate from uploaded checkerboard images with the code of `lumenforce calibrate`
+        (the first image's board is the phantom plane), keep the result in
+        data_dir/calibrations/ and use it; the answer adds the reprojection RMS and notes."""
+        names = [name or f"image {i + 1}" for i, (name, _) in enumerate(images)]
+        decoded = [decode_gray(data, n) for n, (_, data) in zip(names, images, strict=True)]
+        for n, img in zip(names, decoded, strict=True):
+            problem = frame_size_problem(img.shape[1], img.shape[0], self.settings.roadmap)
+            if problem:
+                raise TrialConfigError(n, None, problem)
+        result = calibrate_images(decoded, names, board, square_mm)
+        path = upload_path(self.data_dir / "calibrations", None, "checkerboard", ".json")
+        keep_upload(path, lambda tmp: save_calibration(tmp, result), load_calibration,
+                    "checkerboard calibration")
+        info = self._use_upload(path, lambda: self._use_calibration_file(path))
+        return {**info, "rms_px": result.rms_px, "plane_rms_mm": result.plane_rms_mm,
+                "images": len(decoded),
+                "board": list(result.board), "square_mm": result.square_mm,
+                "lens_model": result.calibration.camera_matrix is not None,
+                "notes": list(result.notes)}
+
+    def _check_calibration_size(self, cal: Calibration, label: str) -> None:
+        if cal.image_size is not None:
+            problem = frame_size_problem(*cal.image_size, self.settings.roadmap)
+            if problem:
+                raise TrialConfigError(label, "image_size", problem)
+
+    def _use_calibration_file(self, path: Path) -> dict[str, Any]:
+        self.set_calibration({"file": str(path)})
+        return self.calibration_info()
 
     def segmentation_info(self) -> dict[str, Any]:
         return self.settings.segmentation.model_dump(mode="json")
@@ -643,9 +698,30 @@ class Runtime:
         else the first frame taken after the request: the vessel must be empty then); the
         walls follow it and clients get them in a "walls" message."""
         if self._phantom_camera:
-            roadmap, source = self.twin.roadmap(), "twin"
-        else:
-            roadmap, source = self._live_camera_frame(), "camera"
+            return self._use_roadmap(self.twin.roadmap(), "twin")
+        return self._use_roadmap(self._live_camera_frame(), "camera")
+
+    def upload_roadmap(self, data: bytes, name: str | None = None) -> dict[str, Any]:
+        """An uploaded empty-vessel image (any format OpenCV reads, the camera's frame size),
+        read as [segmentation] roadmap is, kept in data_dir/roadmaps/ (so Write to RIG.toml
+        can name it) and used; the walls follow it."""
+        label = f"roadmap upload {name or ''}".strip()
+        path = upload_path(self.data_dir / "roadmaps", name, "roadmap",
+                           Path(name or "").suffix.lower()[:6] or ".png")
+
+        def check(tmp: Path) -> np.ndarray:
+            image = read_image_gray(tmp, label)
+            problem = frame_size_problem(image.shape[1], image.shape[0], self.settings.roadmap)
+            if problem:
+                raise TrialConfigError(label, None, problem)
+            return image
+
+        roadmap = keep_upload(path, bytes_writer(data), check, label)
+        return self._use_upload(path, lambda: self._use_roadmap(roadmap, str(path)))
+
+    def _use_roadmap(self, roadmap: np.ndarray, source: str) -> dict[str, Any]:
+        """Analyse from `roadmap` on; with a real camera the walls drawn become its segmented
+        boundary (the twin's stay its phantom's)."""
         with self._config_lock:
             settings = replace(self.settings, roadmap=roadmap, roadmap_source=source,
                                roadmap_unix_s=time.time())
@@ -653,10 +729,15 @@ class Runtime:
             if not self._phantom_camera:
                 self._walls_mm = self._walls_of(analyzer)
                 self.hub.publish(walls_message(self._walls_mm))
-        return {"width_px": int(roadmap.shape[1]), "height_px": int(roadmap.shape[0]),
-                "captured_unix_s": settings.roadmap_unix_s,
-                "wire_px": int(np.count_nonzero(analyzer.roadmap_wire)),
-                "source": settings.roadmap_source}
+            return self.roadmap_info()
+
+    def roadmap_info(self) -> dict[str, Any]:
+        """The roadmap in use: its size (px), when it was taken (unix s), the wire pixels
+        seen in it, and where it came from ("twin", "camera" or its file)."""
+        s = self.settings
+        return {"width_px": int(s.roadmap.shape[1]), "height_px": int(s.roadmap.shape[0]),
+                "captured_unix_s": s.roadmap_unix_s, "wire_px": self._roadmap_wire_px,
+                "source": s.roadmap_source}
 
     def _live_camera_frame(self) -> np.ndarray:
         """The image of the first frame the loop receives after now (RuntimeStateError naming
@@ -678,6 +759,8 @@ class Runtime:
         s = self.settings
         seg = {k: v for k, v in s.segmentation.model_dump(mode="json").items()
                if k not in READ_ONLY_SEGMENTATION_KEYS}
+        if s.roadmap_source not in ("twin", "camera"):  # a file: the config's or an upload
+            seg["roadmap"] = s.roadmap_source
         sections: dict[str, dict[str, Any]] = {
             "safety": {"cf_limit_N": self._safety.cf_limit_N,
                        "stop_on_limit": self._safety.stop_on_limit},

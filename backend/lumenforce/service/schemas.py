@@ -210,6 +210,20 @@ class CalibrationPublic(BaseModel):
     source: str
 
 
+class CheckerboardCalibrationPublic(CalibrationPublic):
+    """A calibration made from checkerboard images: the calibration now in use, with the
+    reprojection RMS (px) and the plane's fit RMS (mm), how many images, the board (inner
+    corners) and square (mm), whether a lens model was fitted (>= 3 images) and its notes."""
+
+    rms_px: float | None
+    plane_rms_mm: float
+    images: int
+    board: list[int]
+    square_mm: float
+    lens_model: bool
+    notes: list[str]
+
+
 class GuidewireProfileIn(_Request):
     """Choose a built-in guidewire profile (an EI CSV is uploaded as text/csv instead)."""
 
@@ -257,8 +271,8 @@ SegmentationIn = create_model(  # type: ignore[call-overload]
 
 
 class RoadmapPublic(BaseModel):
-    """A recaptured roadmap: its size (px), when (unix s), and wire pixels seen in it (a wire
-    in the roadmap hides the walls it lies on)."""
+    """A roadmap: its size (px), when it was taken (unix s), wire pixels seen in it (a wire in
+    the roadmap hides the walls it lies on) and its source ("twin", "camera" or its file)."""
 
     width_px: int
     height_px: int

@@ -44,9 +44,14 @@ def test_every_operation_is_fuzzed():
 # where valid-by-schema is not valid-by-content, the one check that assumes it is off: an EI
 # table upload is a text body ("a string" is all a schema can say; sorted unique distances
 # and EI within bounds are the reader's to check, a 400 naming the line), and a homography
-# must be invertible with a physical scale (a 422 saying so), which no JSON Schema can state
+# must be invertible with a physical scale (a 422 saying so), which no JSON Schema can state;
+# nor that an image shows a checkerboard or has the camera's size, or that a calibration
+# file's matrices are a calibration (the readers' 400 / 422 name the cause)
 NOT_BY_SCHEMA = {("PUT", "/api/config/guidewire"): {"positive_data_acceptance"},
-                 ("PUT", "/api/config/calibration"): {"positive_data_acceptance"}}
+                 ("PUT", "/api/config/calibration"): {"positive_data_acceptance"},
+                 ("PUT", "/api/config/calibration/file"): {"positive_data_acceptance"},
+                 ("POST", "/api/config/calibration/checkerboard"): {"positive_data_acceptance"},
+                 ("PUT", "/api/config/roadmap"): {"positive_data_acceptance"}}
 
 
 @pytest.mark.parametrize(("method", "path"), OPERATIONS, ids=[f"{m} {p}" for m, p in OPERATIONS])

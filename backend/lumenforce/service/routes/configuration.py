@@ -1,15 +1,19 @@
-"""Configuration the operator changes while the service runs: calibration, guidewire profile
-(built-in or an uploaded EI CSV), segmentation, roadmap recapture and the CF limit. Changes
-apply to the next analysed frame; they are not written back to RIG.toml."""
+"""Configuration the operator changes while the service runs: calibration (a scale, a matrix, an
+uploaded calibration JSON or checkerboard images), guidewire profile (built-in or an uploaded
+EI CSV), segmentation, the roadmap (recaptured or uploaded) and the CF limit. Changes apply to
+the next analysed frame; POST /api/config/persist writes them back to RIG.toml."""
 
 from __future__ import annotations
 
 import json
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Body, HTTPException, Query, Request, status
+import cv2
+from fastapi import APIRouter, Body, HTTPException, Query, Request, Response, status
 from pydantic import ValidationError
 from starlette.concurrency import run_in_threadpool
+from starlette.datastructures import UploadFile
+from starlette.formparsers import MultiPartException, MultiPartParser
 
 from lumenforce.analysis.config import describe_validation_error
 from lumenforce.core import limits
@@ -18,6 +22,7 @@ from lumenforce.service.routes.deps import Operator, RuntimeDep, Viewer
 from lumenforce.service.schemas import (
     CalibrationIn,
     CalibrationPublic,
+    CheckerboardCalibrationPublic,
     GuidewireProfileIn,
     GuidewirePublic,
     Problem,
@@ -45,6 +50,121 @@ def put_calibration(body: CalibrationIn, runtime: RuntimeDep, _: Operator
     """A scale {"mm_per_px": s} or a plane homography {"homography": [[..],[..],[..]]}."""
     runtime.set_calibration(body.model_dump())
     return CalibrationPublic.model_validate(runtime.calibration_info())
+
+
+_NAME = Annotated[str | None, Query(max_length=200, description="the uploaded file's name")]
+_CALIBRATION_FILE_BODY: dict[str, Any] = {"requestBody": {"required": True, "content": {
+    "application/json": {"schema": {"type": "object"}, "example": {
+        "homography_px_to_mm": [[0.05, 0, 0], [0, 0.05, 0], [0, 0, 1]],
+        "camera_matrix": None, "dist_coeffs": None}}}}}
+_CHECKERBOARD_BODY: dict[str, Any] = {"requestBody": {"required": True, "content": {
+    "multipart/form-data": {"schema": {"type": "object", "required": ["images"], "properties": {
+        "images": {"type": "array", "items": {"type": "string", "format": "binary"},
+                   "minItems": 1, "maxItems": int(limits.CHECKERBOARD_IMAGES.hi)}}}}}}}
+_ROADMAP_TYPES = ("image/png", "image/jpeg", "image/bmp", "image/tiff",
+                  "application/octet-stream")
+_ROADMAP_BODY: dict[str, Any] = {"requestBody": {"required": True, "content": {
+    kind: {"schema": {"type": "string", "format": "binary"}} for kind in _ROADMAP_TYPES}}}
+
+
+@router.put("/calibration/file", response_model=CalibrationPublic, responses=_BAD,
+            openapi_extra=_CALIBRATION_FILE_BODY, summary="Upload a calibration JSON")
+async def put_calibration_file(request: Request, runtime: RuntimeDep, _: Operator,
+                               name: _NAME = None) -> CalibrationPublic:
+    """A calibration file as `lumenforce calibrate` writes it (homography_px_to_mm, and
+    camera_matrix with dist_coeffs for a lens model), read as [calibration] file is; kept in
+    the data folder so that Write to RIG.toml can name it. Its image_size must be the
+    camera's frame size."""
+    data = await _read_limited(request, runtime.max_upload_bytes)
+    if not data.strip():
+        raise HTTPException(400, "empty upload: send the calibration JSON as the request body")
+    return CalibrationPublic.model_validate(
+        await _in_thread(runtime.set_calibration_file, data, name))
+
+
+@router.post("/calibration/checkerboard", response_model=CheckerboardCalibrationPublic,
+             responses=_BAD, openapi_extra=_CHECKERBOARD_BODY,
+             summary="Calibrate from checkerboard images")
+async def calibrate_checkerboard(
+        request: Request, runtime: RuntimeDep, _: Operator,
+        board: Annotated[str, Query(max_length=20, description="inner corners COLSxROWS, "
+                                    "e.g. 9x6")] = "9x6",
+        square_mm: Annotated[float, Query(ge=limits.CHECKER_SQUARE_MM.lo,
+                                          le=limits.CHECKER_SQUARE_MM.hi,
+                                          description="the squares' side (mm)")] = 10.0,
+        ) -> CheckerboardCalibrationPublic:
+    """Checkerboard images from this camera (multipart form field `images`, one or more;
+    >= 3 for the lens model) calibrated with the code of `lumenforce calibrate`: the first
+    image's board defines the phantom plane. The result is kept in the data folder, used at
+    once, and answered with its reprojection RMS (px)."""
+    kind = request.headers.get("content-type", "").split(";")[0].strip().lower()
+    if kind != "multipart/form-data":
+        raise HTTPException(status.HTTP_415_UNSUPPORTED_MEDIA_TYPE,
+                            f"Content-Type {kind or 'missing'!r}: send multipart/form-data "
+                            "with the images in the field 'images'")
+    data = await _read_limited(request, runtime.max_upload_bytes)
+    images = await _form_images(request, data)
+    return CheckerboardCalibrationPublic.model_validate(
+        await _in_thread(runtime.calibrate_checkerboard, images, board, square_mm))
+
+
+async def _form_images(request: Request, data: bytes) -> list[tuple[str, bytes]]:
+    """(file name, bytes) of the form's `images` parts (400 for a malformed form, 422 for
+    none or too many)."""
+    most = int(limits.CHECKERBOARD_IMAGES.hi)
+
+    async def body() -> Any:
+        yield data
+
+    parser = MultiPartParser(request.headers, body(), max_files=most + 1, max_fields=20)
+    try:
+        form = await parser.parse()
+    except MultiPartException as exc:
+        raise HTTPException(400, f"malformed multipart form: {exc.message}") from None
+    try:
+        parts = [p for p in form.getlist("images") if isinstance(p, UploadFile)]
+        if not parts:
+            raise HTTPException(422, "images: no image in the form field 'images' (send one "
+                                "or more checkerboard images)")
+        if len(parts) > most:
+            raise HTTPException(422, f"images: {len(parts)} images, at most {most}")
+        return [(p.filename or "", await p.read()) for p in parts]
+    finally:
+        await form.close()
+
+
+@router.get("/roadmap", response_model=RoadmapPublic, summary="The roadmap in use")
+def get_roadmap(runtime: RuntimeDep, _: Viewer) -> RoadmapPublic:
+    return RoadmapPublic.model_validate(runtime.roadmap_info())
+
+
+@router.get("/roadmap/image", response_class=Response, summary="The roadmap image in use",
+            responses={200: {"content": {"image/png": {}}, "description": "8-bit gray PNG"}})
+def get_roadmap_image(runtime: RuntimeDep, _: Viewer) -> Response:
+    """The empty-vessel image the analysis segments the walls from, as a lossless PNG."""
+    ok, data = cv2.imencode(".png", runtime.settings.roadmap)
+    if not ok:  # an 8-bit gray image always encodes
+        raise HTTPException(500, "the roadmap could not be encoded as PNG")
+    return Response(data.tobytes(), media_type="image/png",
+                    headers={"Cache-Control": "no-store"})
+
+
+@router.put("/roadmap", response_model=RoadmapPublic, responses=_BAD,
+            openapi_extra=_ROADMAP_BODY, summary="Upload the roadmap (empty vessel)")
+async def upload_roadmap(request: Request, runtime: RuntimeDep, _: Operator,
+                         name: _NAME = None) -> RoadmapPublic:
+    """An empty-vessel image (PNG, JPEG, BMP, TIFF) at the camera's frame size, used as the
+    roadmap from the next frame on and kept in the data folder (Write to RIG.toml names it
+    as [segmentation] roadmap); the walls follow it."""
+    kind = request.headers.get("content-type", "").split(";")[0].strip().lower()
+    if kind not in _ROADMAP_TYPES:
+        raise HTTPException(status.HTTP_415_UNSUPPORTED_MEDIA_TYPE,
+                            f"Content-Type {kind or 'missing'!r}: send the image as one of "
+                            f"{', '.join(_ROADMAP_TYPES)}")
+    data = await _read_limited(request, runtime.max_upload_bytes)
+    if not data:
+        raise HTTPException(400, "empty upload: send the roadmap image as the request body")
+    return RoadmapPublic.model_validate(await _in_thread(runtime.upload_roadmap, data, name))
 
 
 @router.get("/guidewire", response_model=GuidewirePublic, summary="Guidewire profile in use")
