@@ -1,7 +1,9 @@
-// The trial manager: create (target, guidewire, operator, notes), the list with status and the
-// summary metrics, start / stop (operator), CSV downloads (researcher; fetched with the bearer
-// header and saved through a Blob URL), and the report by target artery in the form of the
-// paper's Table I (researcher). Rows are updated in place, so buttons never vanish under a click.
+// The trial manager: create (target, guidewire, operator, notes), the list with its rig, status
+// and the summary metrics, start / stop (operator, this rig's trials), CSV downloads (researcher;
+// fetched with the bearer header and saved through a Blob URL), and the report by target artery
+// in the form of the paper's Table I (researcher). The rig filter (every rig whose trials are on
+// the database, this service's marked) narrows the list and the report. Rows are updated in
+// place, so buttons never vanish under a click.
 
 import { fixed, isoShort, newtons, setText } from "./format.js";
 import { Replay } from "./replay.js";
@@ -38,9 +40,17 @@ export class Trials {
     this.role = null;
     this.rows = new Map();        // id -> {tr, cells, buttons}
     this.summaries = new Map();   // id -> summary (final for stopped/interrupted trials)
-    this.trials = [];
+    this.trials = [];             // every rig's trials, newest first
     this.busy = false;
+    this.again = false;           // a refresh was asked for while one ran
     this.recording = null;
+    this.rig = "";                // the rig filter: "" all rigs, else a rig's name
+    this.thisRig = null;          // the rig this service runs as (from the trials' this_rig)
+    this.rigOptions = "";         // the filter's options as drawn (redrawn when they change)
+    this.reportSeq = 0;           // the newest report asked for (an older answer is dropped)
+    // main.js hands over the elements it knows; the filter is found in the trials panel
+    this.rigFilter = els.rigFilter || els.list.closest("section").querySelector('[data-testid="trials-rig-filter"]');
+    this.rigFilter.addEventListener("change", () => this.setRig(this.rigFilter.value));
     els.form.addEventListener("submit", (e) => { e.preventDefault(); this.create(); });
     els.refresh.addEventListener("click", () => this.refresh());
     els.reportRefresh.addEventListener("click", () => this.refreshReport());
@@ -127,14 +137,30 @@ export class Trials {
     }
   }
 
+  /** Show one rig's trials and report ("" every rig's). */
+  setRig(rig) {
+    if (rig === this.rig) return;
+    this.rig = rig;
+    if (this.rigFilter.value !== rig) this.rigFilter.value = rig;
+    this._renderList();
+    this.refresh();        // the summaries of the rows now shown
+    this.refreshReport();
+  }
+
+  /** The trials the filter lets through, newest first. */
+  shown() {
+    return this.rig ? this.trials.filter((t) => t.rig === this.rig) : this.trials;
+  }
+
   async refresh() {
-    if (this.busy) return;
+    if (this.busy) { this.again = true; return; }
     this.busy = true;
     try {
       const trials = await this.api.get("/api/trials");
       trials.sort((a, b) => b.id - a.id);
       this.trials = trials;
-      const want = trials.filter((t) => t.status !== "created"
+      this._renderRigs();
+      const want = this.shown().filter((t) => t.status !== "created"
         && (!this.summaries.has(t.id) || t.status === "recording")).slice(0, 40);
       await Promise.all(want.map(async (t) => {
         try { this.summaries.set(t.id, await this.api.get(`/api/trials/${t.id}/summary`)); } catch { /* shown as — */ }
@@ -144,15 +170,39 @@ export class Trials {
       setText(this.els.note, `trial list unavailable: ${exc.message}`);
     } finally {
       this.busy = false;
+      if (this.again) { this.again = false; this.refresh(); }
     }
+  }
+
+  /** The filter's options: all rigs, then every rig with trials on the database (and the one
+   * chosen, while it has none), this service's rig marked. */
+  _renderRigs() {
+    const here = this.trials.find((t) => t.this_rig);
+    if (here) this.thisRig = here.rig;
+    const rigs = [...new Set(this.trials.map((t) => t.rig))];
+    if (this.rig && !rigs.includes(this.rig)) rigs.push(this.rig);
+    rigs.sort();
+    const key = JSON.stringify([rigs, this.thisRig]);
+    if (key === this.rigOptions) return;   // unchanged: an open <select> stays open
+    this.rigOptions = key;
+    const options = [el("option", { value: "" }, "all rigs")];
+    for (const rig of rigs) {
+      const mine = rig === this.thisRig;
+      options.push(el("option", mine ? { value: rig, "data-this-rig": "true" } : { value: rig },
+        mine ? `${rig} (this rig)` : rig));
+    }
+    this.rigFilter.replaceChildren(...options);
+    this.rigFilter.value = this.rig;
   }
 
   _renderList() {
     const body = this.els.list;
     const seen = new Set();
+    const shown = this.shown();
+    body.dataset.rig = this.rig;
     let before = null;
-    for (let i = this.trials.length - 1; i >= 0; i--) {   // oldest last in the table
-      const t = this.trials[i];
+    for (let i = shown.length - 1; i >= 0; i--) {   // oldest last in the table
+      const t = shown[i];
       seen.add(t.id);
       let row = this.rows.get(t.id);
       if (!row) { row = this._makeRow(t); this.rows.set(t.id, row); }
@@ -162,22 +212,27 @@ export class Trials {
     }
     for (const [id, row] of this.rows) if (!seen.has(id)) { row.tr.remove(); this.rows.delete(id); }
     let empty = body.querySelector("tr.empty-row");
-    if (!this.trials.length && !empty) {
-      empty = el("tr", { class: "empty-row" });
-      empty.append(el("td", { class: "empty", colspan: "13" }, "No trials yet. Create one above, then start it to record."));
-      body.append(empty);
-    } else if (this.trials.length && empty) empty.remove();
+    if (!shown.length) {
+      if (!empty) {
+        empty = el("tr", { class: "empty-row" });
+        empty.append(el("td", { class: "empty", colspan: "13" }));
+        body.append(empty);
+      }
+      setText(empty.firstChild, !this.rig ? "No trials yet. Create one above, then start it to record."
+        : `No trials of rig ${this.rig}${this.rig === this.thisRig ? " (this rig)" : ""}. Choose “all rigs” to see the others.`);
+    } else if (empty) empty.remove();
   }
 
   _makeRow(t) {
     const tr = el("tr", { "data-testid": "trial-row", "data-trial-id": String(t.id) });
     const cells = {};
-    for (const key of ["id", "target", "who", "status", "frames", "duration", "maxcf", "meancf", "cfint", "ftmax", "consistency"]) {
+    for (const key of ["id", "rig", "target", "who", "status", "frames", "duration", "maxcf", "meancf", "cfint", "ftmax", "consistency"]) {
       const td = el("td", ["frames", "duration", "maxcf", "meancf", "cfint", "ftmax", "consistency"].includes(key) ? { class: "num" } : {});
       tr.append(td);
       cells[key] = td;
     }
     cells.status.append(el("span", { class: "status" }));
+    cells.rig.setAttribute("data-testid", "trial-rig");
     cells.who.append(el("div"), el("div", { class: "sub" }));
     const actions = el("td", { class: "actions" });
     const start = el("button", { type: "button", class: "btn small", "data-testid": "trial-start" }, "Start");
@@ -215,6 +270,10 @@ export class Trials {
     const s = this.summaries.get(t.id) || {};
     const c = row.cells;
     setText(c.id, String(t.id));
+    setText(c.rig, t.rig);
+    c.rig.className = t.this_rig ? "rig this-rig" : "rig";
+    c.rig.title = t.this_rig ? `${t.rig}: this service's rig` : `recorded by rig ${t.rig}`;
+    if (t.this_rig) c.rig.dataset.thisRig = "true"; else delete c.rig.dataset.thisRig;
     setText(c.target, t.target);
     setText(c.who.firstChild, `${t.guidewire} · ${t.operator}`);
     setText(c.who.lastChild, isoShort(t.created_at));
@@ -231,8 +290,13 @@ export class Trials {
     row.tr.classList.toggle("recording", t.status === "recording");
     if (t.notes) row.tr.title = `notes: ${t.notes}`;
     const operator = this.role === "operator";
-    row.start.disabled = !operator || t.status !== "created";
-    row.stop.disabled = !operator || t.status !== "recording";
+    // only the rig that created a trial records it (the service refuses the others' with 409)
+    const other = !t.this_rig;
+    row.start.disabled = !operator || other || t.status !== "created";
+    row.stop.disabled = !operator || other || t.status !== "recording";
+    const otherRig = `a trial of rig ${t.rig}: only that rig's service starts and stops it`;
+    row.start.title = other ? otherRig : "";
+    row.stop.title = other ? otherRig : "";
     row.remove.disabled = !operator || t.status === "recording";
     row.replay.disabled = t.status !== "stopped" && t.status !== "interrupted";
     row.replay.title = row.replay.disabled ? "A trial replays once it is stopped" : "Replay what was recorded";
@@ -256,14 +320,17 @@ export class Trials {
       table.append(tr);
       return;
     }
+    const seq = ++this.reportSeq;
+    const rig = this.rig;
     let reports;
     try {
-      reports = await this.api.get("/api/reports/by-target");
+      reports = await this.api.get(`/api/reports/by-target${rig ? `?rig=${encodeURIComponent(rig)}` : ""}`);
     } catch (exc) {
-      setText(this.els.reportNote, `report unavailable: ${exc.message}`);
+      if (seq === this.reportSeq) setText(this.els.reportNote, `report unavailable: ${exc.message}`);
       return;
     }
-    setText(this.els.reportNote, "mean ± STD over the stopped or interrupted trials of each target (Table I)");
+    if (seq !== this.reportSeq) return;   // the filter changed meanwhile: a newer report comes
+    setText(this.els.reportNote, `mean ± STD over the stopped or interrupted trials of each target (Table I) · ${rig ? `rig ${rig}` : "all rigs"}`);
     reports.sort((a, b) => TARGET_ORDER.indexOf(a.target) - TARGET_ORDER.indexOf(b.target));
     table.innerHTML = "";
     const head = el("thead");
@@ -290,10 +357,12 @@ export class Trials {
     }
     if (!reports.length) {
       const tr = el("tr");
-      tr.append(el("td", { class: "empty", colspan: String(REPORT_COLUMNS.length + 2) }, "No stopped trials yet."));
+      tr.append(el("td", { class: "empty", colspan: String(REPORT_COLUMNS.length + 2) },
+        rig ? `No stopped trials of rig ${rig} yet.` : "No stopped trials yet."));
       body.append(tr);
     }
     table.append(head, body);
+    table.dataset.rig = rig;   // whose report this is ("": all rigs)
   }
 
   _error(text) {

@@ -51,10 +51,12 @@ class TrialCreate(_Request):
 
 class TrialPublic(BaseModel):
     """A trial as stored; times ISO-8601 UTC or null; frames recorded so far; rig: the
-    [server] rig_name of the service that recorded it."""
+    [server] rig_name of the service that recorded it; this_rig: whether that is the rig this
+    service runs as (only that rig's service starts and stops it)."""
 
     id: int
     rig: str
+    this_rig: bool
     target: str
     guidewire: str
     operator: str
@@ -64,6 +66,32 @@ class TrialPublic(BaseModel):
     started_at: str | None
     stopped_at: str | None
     frames: int
+
+
+class ReplayImageRef(BaseModel):
+    """One camera image of a replay: its id (GET .../replay/images/{id}) and the frame it
+    shows."""
+
+    id: int
+    frame: int
+
+
+class ReplayPage(_Response):
+    """A trial's replay, whole or one page of it (GET /api/trials/{id}/replay): frames from
+    `offset` on (the "frame" messages the live view drew, in time order), how many the trial
+    has, and where the next page starts (null: this page reaches the end). The header (trial,
+    images, walls_mm, cf_limit_N, cf_map) is in the page at offset 0 only."""
+
+    trial_id: int
+    offset: int
+    frames: list[dict[str, Any]]
+    frames_total: int
+    next_offset: int | None
+    trial: dict[str, Any] | None = None
+    images: list[ReplayImageRef] | None = None
+    walls_mm: list[Any] | None = None
+    cf_limit_N: float | None = None
+    cf_map: dict[str, Any] | None = None
 
 
 class TrialSummary(_Response):

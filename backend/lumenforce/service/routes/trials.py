@@ -3,7 +3,6 @@ per-target report (the paper's Table I)."""
 
 from __future__ import annotations
 
-import json
 import tempfile
 from collections.abc import Iterator
 from dataclasses import asdict
@@ -16,12 +15,14 @@ from sqlalchemy.exc import SQLAlchemyError
 from lumenforce.service.routes.deps import Operator, Researcher, RuntimeDep, Viewer
 from lumenforce.service.schemas import (
     Problem,
+    ReplayPage,
     TargetReport,
     TrialCreate,
     TrialPublic,
     TrialSummary,
 )
 from lumenforce.service.storage.errors import StorageError, UploadStorageError
+from lumenforce.service.storage.store import REPLAY_PAGE_MAX, TrialInfo
 
 router = APIRouter(prefix="/api", tags=["trials"],
                    responses={401: {"model": Problem}, 403: {"model": Problem}})
@@ -33,8 +34,10 @@ TrialId = Annotated[int, Path(ge=1, le=2**62, description="the trial's id")]
 Table = Literal["contacts", "frames", "resultant", "robot"]
 
 
-def _public(info: object) -> TrialPublic:
-    return TrialPublic.model_validate(asdict(info))  # type: ignore[call-overload]
+def _public(info: TrialInfo, runtime: RuntimeDep) -> TrialPublic:
+    """The trial as the API shows it, marked when it is this service's rig's."""
+    return TrialPublic.model_validate({**asdict(info),
+                                       "this_rig": info.rig == runtime.config.server.rig_name})
 
 
 @router.post("/trials", response_model=TrialPublic, status_code=status.HTTP_201_CREATED,
@@ -42,7 +45,7 @@ def _public(info: object) -> TrialPublic:
 def create_trial(body: TrialCreate, runtime: RuntimeDep, _: Operator) -> TrialPublic:
     """A new trial (status "created"); POST .../start begins recording."""
     return _public(runtime.store.create_trial(body.target, body.guidewire, body.operator,
-                                              body.notes))
+                                              body.notes), runtime)
 
 
 RigFilter = Annotated[str | None, Query(min_length=1, max_length=100,
@@ -54,27 +57,27 @@ RigFilter = Annotated[str | None, Query(min_length=1, max_length=100,
 @router.get("/trials", response_model=list[TrialPublic], summary="List the trials")
 def list_trials(runtime: RuntimeDep, _: Viewer, rig: RigFilter = None) -> list[TrialPublic]:
     """Every rig's trials on this database (or one rig's), oldest first."""
-    return [_public(t) for t in runtime.store.list_trials(rig)]
+    return [_public(t, runtime) for t in runtime.store.list_trials(rig)]
 
 
 @router.get("/trials/{trial_id}", response_model=TrialPublic, responses=_NOT_FOUND,
             summary="One trial")
 def get_trial(trial_id: TrialId, runtime: RuntimeDep, _: Viewer) -> TrialPublic:
-    return _public(runtime.store.get_trial(trial_id))
+    return _public(runtime.store.get_trial(trial_id), runtime)
 
 
 @router.post("/trials/{trial_id}/start", response_model=TrialPublic,
              responses={**_NOT_FOUND, **_STATE}, summary="Start recording a trial")
 def start_trial(trial_id: TrialId, runtime: RuntimeDep, _: Operator) -> TrialPublic:
     """Only a created trial starts, and only one trial records at a time (409 otherwise)."""
-    return _public(runtime.start_trial(trial_id))
+    return _public(runtime.start_trial(trial_id), runtime)
 
 
 @router.post("/trials/{trial_id}/stop", response_model=TrialPublic,
              responses={**_NOT_FOUND, **_STATE}, summary="Stop recording a trial")
 def stop_trial(trial_id: TrialId, runtime: RuntimeDep, _: Operator) -> TrialPublic:
     """Stop recording; the buffered rows are committed before the trial is marked stopped."""
-    return _public(runtime.stop_trial(trial_id))
+    return _public(runtime.stop_trial(trial_id), runtime)
 
 
 @router.delete("/trials/{trial_id}", status_code=status.HTTP_204_NO_CONTENT,
@@ -178,13 +181,35 @@ def trial_archive(trial_id: TrialId, runtime: RuntimeDep, _: Researcher) -> Stre
                     f"trial {trial_id}: archive", "application/zip", f"trial-{trial_id}.zip")
 
 
-@router.get("/trials/{trial_id}/replay", responses=_NOT_FOUND,
-            summary="What the dashboard replays a trial from")
-def trial_replay(trial_id: TrialId, runtime: RuntimeDep, _: Viewer) -> Response:
-    """Its frames (the "frame" messages the live view drew), its images' ids by frame, the
-    walls and CF limit it was recorded with, and its wall CF map over the whole trial."""
-    replay = runtime.store.replay(trial_id, runtime.config.live.cf_map_bin_mm)
-    return Response(json.dumps(replay, separators=(",", ":"), allow_nan=False),
+ReplayOffset = Annotated[int, Query(ge=0, le=2**62,
+                                    description="frames to skip (in time order): where the "
+                                                "page starts")]
+ReplayLimit = Annotated[int | None, Query(ge=1, le=REPLAY_PAGE_MAX,
+                                          description="the most frames in the page (absent: "
+                                                      "all from offset on)")]
+
+
+@router.get("/trials/{trial_id}/replay", response_model=ReplayPage,
+            responses=_NOT_FOUND,
+            summary="What the dashboard replays a trial from (whole or a page at a time)")
+def trial_replay(trial_id: TrialId, runtime: RuntimeDep, _: Viewer, offset: ReplayOffset = 0,
+                 limit: ReplayLimit = None) -> Response:
+    """Its frames (the "frame" messages the live view drew, in time order), its images' ids
+    by frame, the walls and CF limit it was recorded with, and its wall CF map over the whole
+    trial.
+
+    Paging: `?offset=N&limit=M` (M in 1..2000) gives the frames N .. N+M-1; without a limit
+    all frames from the offset on (no parameters: the whole trial in one answer, as before
+    paging). Every answer has `trial_id`, `offset`, `frames`, `frames_total` (the trial's
+    frames) and `next_offset` (the offset of the next page; null when this page reaches the
+    end). The header (`trial`, `images`, `walls_mm`, `cf_limit_N`, `cf_map`) is the same for
+    every page and is sent in the page at offset 0 only: later pages leave it out, which
+    spares the CF map's pass over all the trial's contacts. An offset at or past the end gives
+    an empty page (next_offset null). A negative offset or a limit outside 1..2000 is a 422
+    naming the parameter. A 1000-frame page is ~4.3 MB on the twin. The frames are cut by
+    the database (ORDER BY t_s, id with LIMIT/OFFSET)."""
+    return Response(runtime.store.replay_json(trial_id, runtime.config.live.cf_map_bin_mm,
+                                              offset=offset, limit=limit),
                     media_type="application/json")
 
 

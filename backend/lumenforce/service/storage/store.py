@@ -41,6 +41,8 @@ SUMMARY_METRICS = ("frames", "duration_s", "max_cf_N", "mean_cf_N", "cf_time_int
                    "shape_maxe_mm", "consistency_mean_N", "consistency_max_N")
 """The numeric metrics of a trial summary that report_by_target averages."""
 REPORTED_STATUSES = ("stopped", "interrupted")
+REPLAY_PAGE_MAX = 2000
+"""The most frames one page of a replay holds (~4.3 kB a frame with its overlay on the twin)."""
 
 
 def _json_safe(value: Any) -> Any:
@@ -71,6 +73,18 @@ def _trial_cf_map(walls_mm: Sequence[Any], contacts: Sequence[Any], bin_mm: floa
         wall_map.add(xyf[:, 0], xyf[:, 1], xyf[:, 2])
     points, forces = wall_map.snapshot()
     return cf_map_message(points, forces, wall_map.maximum())
+
+
+def _check_page(trial_id: int, offset: Any, limit: Any) -> None:
+    """A replay page's bounds: offset an integer >= 0, limit None (to the end) or an integer
+    in 1..REPLAY_PAGE_MAX; TrialValueError naming the one that is not."""
+    if isinstance(offset, bool) or not isinstance(offset, int) or offset < 0:
+        raise TrialValueError(f"trial {trial_id}: replay offset must be an integer >= 0 "
+                              f"(frames to skip), got {offset!r}")
+    if limit is not None and (isinstance(limit, bool) or not isinstance(limit, int)
+                              or not 1 <= limit <= REPLAY_PAGE_MAX):
+        raise TrialValueError(f"trial {trial_id}: replay limit must be an integer in "
+                              f"1..{REPLAY_PAGE_MAX} (frames a page), got {limit!r}")
 
 
 def _now() -> datetime:
@@ -289,31 +303,65 @@ class TrialStore:
                                        r_cols[2]))
         return out
 
-    def replay(self, trial_id: int, cf_map_bin_mm: float = 1.0) -> dict[str, Any]:
-        """What the dashboard replays a trial from: its frames (the "frame" messages it drew,
-        or for frames recorded before they were kept, t_s, frame, status and max_f_N), its
-        images' ids by frame, the walls and CF limit it was recorded with, and its wall CF
-        map (the maximal contact force per wall bin over the whole trial)."""
+    def replay(self, trial_id: int, cf_map_bin_mm: float = 1.0, *, offset: int = 0,
+               limit: int | None = None) -> dict[str, Any]:
+        """What the dashboard replays a trial from, whole (no limit) or a page at a time.
+
+        Every answer has trial_id, offset, frames (the "frame" messages the live view drew,
+        in (t_s, id) order, the offset-th on, at most `limit` of them; for frames recorded
+        before they were kept: t_s, frame, status and max_f_N), frames_total (the trial's
+        frames) and next_offset (where the next page starts; None when this one reaches the
+        end). The page at offset 0 also has the header, the same for every page: trial, its
+        images' ids by frame, the walls_mm and cf_limit_N it was recorded with, and cf_map
+        (the maximal contact force per wall bin over the whole trial); the pages after it
+        leave the header out (the CF map is a pass over all the trial's contacts). An offset
+        at or past the end gives no frames. The page is cut by the database (ORDER BY t_s, id
+        LIMIT/OFFSET), never from a full load. TrialValueError for an offset below 0 or a
+        limit outside 1..REPLAY_PAGE_MAX; TrialNotFound for no such trial."""
+        return dict(json.loads(self.replay_json(trial_id, cf_map_bin_mm, offset=offset,
+                                                limit=limit)))
+
+    def replay_json(self, trial_id: int, cf_map_bin_mm: float = 1.0, *, offset: int = 0,
+                    limit: int | None = None) -> str:
+        """`replay` as JSON text (what the API sends): the frames' messages spliced in as they
+        were stored (valid JSON, no NaN), not parsed and encoded again, which took 0.8 s of
+        a 1000-frame page (4.3 MB) against 6 ms for its query."""
+        _check_page(trial_id, offset, limit)
+        header = self._replay_header(trial_id, cf_map_bin_mm) if offset == 0 else {}
+        with self._guard(f"trial {trial_id}: replay"), self._session() as session:
+            self._get(session, trial_id)  # names a missing trial (pages after the first)
+            query = (select(FrameRecord.frame, FrameRecord.t_s, FrameRecord.status,
+                            FrameRecord.max_f_N, FrameRecord.message_json)
+                     .where(FrameRecord.trial_id == trial_id)
+                     .order_by(FrameRecord.t_s, FrameRecord.id).offset(offset))
+            rows = session.execute(query if limit is None else query.limit(limit)).all()
+            # counted after the page: a trial still recording only grows, so the count
+            # never falls short of the page's end
+            total = self._frames(session, trial_id)
+        frames = [str(m) if m else json.dumps(
+                      {"type": "frame", "frame": f, "t_s": t, "status": st, "max_f_N": mf,
+                       "contacts": []}, separators=(",", ":"), allow_nan=False)
+                  for f, t, st, mf, m in rows]
+        end = offset + len(frames)
+        head = json.dumps({"trial_id": trial_id, "offset": offset, "frames_total": total,
+                           "next_offset": end if frames and end < total else None, **header},
+                          separators=(",", ":"), allow_nan=False)
+        return f'{head[:-1]},"frames":[{",".join(frames)}]}}'
+
+    def _replay_header(self, trial_id: int, cf_map_bin_mm: float) -> dict[str, Any]:
+        """The parts of a replay that are the same for every page (see `replay`)."""
         info = self.get_trial(trial_id)
         with self._guard(f"trial {trial_id}: replay"), self._session() as session:
             config_json = self._get(session, trial_id).config_json
-            rows = session.execute(
-                select(FrameRecord.frame, FrameRecord.t_s, FrameRecord.status,
-                       FrameRecord.max_f_N, FrameRecord.message_json)
-                .where(FrameRecord.trial_id == trial_id)
-                .order_by(FrameRecord.t_s, FrameRecord.id)).all()
             images = session.execute(
                 select(ImageRecord.id, ImageRecord.frame).where(ImageRecord.trial_id == trial_id)
                 .order_by(ImageRecord.frame, ImageRecord.id)).all()
             contacts = session.execute(
                 select(ContactRecord.x_mm, ContactRecord.y_mm, ContactRecord.f_N)
                 .where(ContactRecord.trial_id == trial_id)).all()
-        frames = [json.loads(m) if m else {"type": "frame", "frame": f, "t_s": t,
-                                           "status": st, "max_f_N": mf, "contacts": []}
-                  for f, t, st, mf, m in rows]
         config = json.loads(config_json) if config_json else {}
         walls = config.get("walls_mm") or []
-        return {"trial": asdict(info), "frames": frames,
+        return {"trial": asdict(info),
                 "images": [{"id": int(i), "frame": int(f)} for i, f in images],
                 "walls_mm": walls, "cf_limit_N": config.get("safety", {}).get("cf_limit_N"),
                 "cf_map": _trial_cf_map(walls, contacts, cf_map_bin_mm)}
