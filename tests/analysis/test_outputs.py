@@ -29,7 +29,7 @@ def _lines(path):
 
 def test_exact_columns():
     assert ",".join(CONTACT_COLUMNS) == ("frame,t_s,contact_id,s_mm,x_mm,y_mm,fx_N,fy_N,f_N,"
-                                         "fn_N,ft_N")
+                                         "fn_N,ft_N,f_lo_N,f_hi_N")
     assert ",".join(FRAME_COLUMNS) == ("frame,t_s,status,length_mm,tip_x_mm,tip_y_mm,n_contacts,"
                                        "max_f_N,max_stress_MPa,shape_rmse_mm,shape_maxe_mm,seconds")
 
@@ -77,7 +77,7 @@ def test_rows_survive_a_killed_process(tmp_path):
     env = {**os.environ, "PYTHONPATH": str(BACKEND)}
     proc = subprocess.run([sys.executable, "-c", code, str(path)], env=env, check=False)
     assert proc.returncode == 3
-    assert _lines(path)[1:] == ["0,,,,,,,,0.5,,", "1,,,,,,,,0.25,,"]
+    assert _lines(path)[1:] == ["0,,,,,,,,0.5,,,,", "1,,,,,,,,0.25,,,,"]
 
 
 def test_bad_rows_and_paths(tmp_path):

@@ -26,7 +26,7 @@ pytestmark = pytest.mark.browser
 
 JOG_CONTROLS = ("jog-insert", "jog-retract", "jog-rotate-cw", "jog-rotate-ccw")
 CONTACT_HEADER = ["frame", "t_s", "contact_id", "s_mm", "x_mm", "y_mm", "fx_N", "fy_N", "f_N",
-                  "fn_N", "ft_N"]
+                  "fn_N", "ft_N", "f_lo_N", "f_hi_N"]
 NUMBER = re.compile(r"[-+]?\d+(?:\.\d+)?")
 
 # A small copy of the live canvas (drawImage works for 2d and WebGL canvases), as bytes,

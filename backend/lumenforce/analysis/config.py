@@ -154,6 +154,9 @@ class GuidewireConfig(_Section):
 
     profile: str = Field(min_length=1, max_length=1000)
     diameter_mm: Annotated[float, Within(limits.DIAMETER_MM)] = 0.89
+    # the relative half-width of the 90 % range of the true EI around the profile (0: exact);
+    # 0.15 where the maker gives none. It widens every force's interval (forces scale with EI)
+    ei_tolerance: Annotated[float, Within(limits.EI_TOLERANCE)] = 0.15
     _csv_path: Path | None = PrivateAttr(None)
     _ei_table: list[list[float]] | None = PrivateAttr(None)
 

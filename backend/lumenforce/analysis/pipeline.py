@@ -26,6 +26,7 @@ from ..core.segmentation.roadmap import clean_roadmap
 from ..core.segmentation.types import FrameSegmentation, SegmentationParams
 from ..core.segmentation.vessel import edge_polylines_px
 from ..core.tracking import ContactTracker
+from ..core.uncertainty import force_intervals, frame_errors
 from ..errors import ConvergenceError
 from .config import CalibrationConfig, GuidewireConfig, ModelConfig, SegmentationConfig
 
@@ -33,9 +34,11 @@ from .config import CalibrationConfig, GuidewireConfig, ModelConfig, Segmentatio
 @dataclass
 class FrameResult:
     """One analysed frame. contacts: dicts with contact_id, s_mm, x_mm, y_mm, fx_N, fy_N, f_N,
-    fn_N, ft_N (image mm frame) and point_px; shape_mm: the FEM shape [s, x, y] (image mm
-    frame) or None; stress_MPa: the bending stress along it, (m, 2) rows [s_mm, MPa] per FEM
-    node from the solver's end moments (max_stress_MPa is its maximum), or None; status "ok",
+    fn_N, ft_N (image mm frame), f_lo_N, f_hi_N (the 90 % interval of f_N; NaN: unknown) and
+    point_px; position_sigma_mm: the 1-sigma wire position error the intervals assume;
+    shape_mm: the FEM shape [s, x, y] (image mm frame) or None; stress_MPa: the bending
+    stress along it, (m, 2) rows [s_mm, MPa] per FEM node from the solver's end moments
+    (max_stress_MPa is its maximum), or None; status "ok",
     "suspect" (forces given, but the model misses the measured wire by more than
     SHAPE_TOLERANCE_MM), "no_wire" or "no_convergence" (message says why)."""
 
@@ -55,6 +58,7 @@ class FrameResult:
     shape_mm: np.ndarray | None = None
     message: str = ""
     stress_MPa: np.ndarray | None = None
+    position_sigma_mm: float = math.nan
 
 
     def frame_row(self) -> dict[str, Any]:
@@ -80,9 +84,10 @@ class FrameAnalyzer:
     """Analyses the frames of one trial in order (contact ids and warm starts carry over)."""
 
     def __init__(self, roadmap_gray: np.ndarray, calibration: Calibration, base_px: np.ndarray,
-                 material: dict[str, Any], params: SegmentationParams, contact_kind: str = "wall"
-                 ) -> None:
+                 material: dict[str, Any], params: SegmentationParams, contact_kind: str = "wall",
+                 ei_tolerance: float = 0.15) -> None:
         self.calibration = calibration
+        self.ei_tolerance = float(ei_tolerance)  # EI's 90 % relative range, for the intervals
         # frames are undistorted before they are measured: their pixels map to mm through the
         # plane homography alone (points_to_mm of the full model would undistort them twice)
         self.plane = (Calibration.from_homography(calibration.homography)
@@ -175,9 +180,14 @@ class FrameAnalyzer:
         walls = np.array([self.plane.points_to_mm(
             np.asarray(seg.contacts[i].wall_px, float)[None, :])[0] for i in used]).reshape(-1, 2)
         ids = self.tracker.update(np.array([f["s_mm"] for f in forces]), walls)
+        errors = frame_errors(measured, fit, seg.contacts, seg.centerline.points_px,
+                              self.boundary, self.plane.mm_per_px_nominal, self.ei_tolerance)
+        intervals = force_intervals(fit, measured, errors)
+        result.position_sigma_mm = errors.position_mm
         contacts: list[dict[str, Any]] = []
-        for force, contact_id, i in zip(forces, ids, used, strict=True):
-            contacts.append({**force, "contact_id": contact_id,
+        for force, contact_id, i, (lo, hi) in zip(forces, ids, used, intervals.tolist(),
+                                                   strict=True):
+            contacts.append({**force, "f_lo_N": lo, "f_hi_N": hi, "contact_id": contact_id,
                              "point_px": np.asarray(seg.contacts[i].point_px, float)})
         result.contacts = contacts
         result.shape_mm = world[:, :3]
@@ -205,4 +215,4 @@ def build_analyzer(roadmap_gray: np.ndarray, calibration: CalibrationConfig,
         material["elements"] = model.elements
     return FrameAnalyzer(roadmap_gray, calibration.to_calibration(),
                          np.asarray(base_px, dtype=float), material, segmentation.params(),
-                         model.contact)
+                         model.contact, guidewire.ei_tolerance)

@@ -53,6 +53,7 @@ class InverseFit:
     rmse_mm: float
     maxe_mm: float
     dropped: int
+    frame: BaseFrame | None = None
 
 
 def fit_contacts(measured: MeasuredWire, material: dict[str, Any] | BeamCase,
@@ -102,7 +103,7 @@ def fit_contacts(measured: MeasuredWire, material: dict[str, Any] | BeamCase,
             continue
         rmse, maxe = shape_error(measured, world)
         return InverseFit(solved, forces, used, frozenset(pinned), world, case, rmse, maxe,
-                          dropped)
+                          dropped, frame)
 
 
 def solve_frame(measured: MeasuredWire, material: dict[str, Any], kind: str = "wall",

@@ -65,6 +65,22 @@ def fit_base_frame(centerline_mm: np.ndarray, s_mm: np.ndarray,
     (proximal_mm, nearest first) the fit spans both sides, sharing the value and the tangent
     at the base but not the curvature (the clamp's moment makes it jump there): the tangent is
     then an interior derivative, several times less noisy than at a fit's end."""
+    design, xy, two_sided = _base_fit(centerline_mm, s_mm, fit_mm, proximal_mm)
+    if two_sided:
+        coef, *_ = np.linalg.lstsq(design, xy, rcond=None)
+        return BaseFrame((float(coef[0, 0]), float(coef[0, 1])),
+                         math.atan2(coef[1, 1], coef[1, 0]))
+    s, degree = design[:, 1], design.shape[1] - 1
+    px = np.polyfit(s, xy[:, 0], degree)
+    py = np.polyfit(s, xy[:, 1], degree)
+    # the fit's own base point too: a noisy first sample would otherwise tilt the frame
+    return BaseFrame((float(px[-1]), float(py[-1])), math.atan2(py[-2], px[-2]))
+
+
+def _base_fit(centerline_mm: np.ndarray, s_mm: np.ndarray, fit_mm: float,
+              proximal_mm: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, bool]:
+    """fit_base_frame's least-squares problem: the design matrix (its column 1 the
+    derivative at the base), the points fitted, and whether it spans both sides."""
     near = s_mm <= max(fit_mm, s_mm[min(3, len(s_mm) - 1)])
     s, pts = s_mm[near], centerline_mm[near]
     if proximal_mm is not None and len(proximal_mm) >= 3 and len(s) >= 4:
@@ -73,18 +89,23 @@ def fit_base_frame(centerline_mm: np.ndarray, s_mm: np.ndarray,
         keep = (s_back >= -fit_mm) & (s_back < 0.0)
         if keep.sum() >= 4 and s_back[keep].min() <= -0.5 * fit_mm:
             u = np.concatenate([s_back[keep], s])
-            xy = np.vstack([back[keep], pts])
             ahead = (u >= 0.0).astype(float)
             design = np.column_stack([np.ones_like(u), u, u**2 * (1 - ahead), u**3 * (1 - ahead),
                                       u**2 * ahead, u**3 * ahead])
-            coef, *_ = np.linalg.lstsq(design, xy, rcond=None)
-            return BaseFrame((float(coef[0, 0]), float(coef[0, 1])),
-                             math.atan2(coef[1, 1], coef[1, 0]))
-    degree = min(3, len(s) - 1)
-    px = np.polyfit(s, pts[:, 0], degree)
-    py = np.polyfit(s, pts[:, 1], degree)
-    # the fit's own base point too: a noisy first sample would otherwise tilt the frame
-    return BaseFrame((float(px[-1]), float(py[-1])), math.atan2(py[-2], px[-2]))
+            return design, np.vstack([back[keep], pts]), True
+    return np.vander(s, min(3, len(s) - 1) + 1, increasing=True), pts, False
+
+
+def base_angle_sigma_rad(centerline_mm: np.ndarray, s_mm: np.ndarray, sigma_mm: float,
+                         fit_mm: float = BASE_FIT_MM, proximal_mm: np.ndarray | None = None
+                         ) -> float:
+    """1-sigma error (rad) of fit_base_frame's tangent when every centerline point is off by
+    sigma_mm across the wire: the least-squares variance of the fitted derivative."""
+    design, _, _ = _base_fit(centerline_mm, s_mm, fit_mm, proximal_mm)
+    if len(design) <= design.shape[1]:  # as many points as unknowns: no redundancy
+        return math.inf
+    gram_inv = np.linalg.pinv(design.T @ design)
+    return float(sigma_mm * math.sqrt(max(gram_inv[1, 1], 0.0)))
 
 
 def material_case(material: dict[str, Any], length_mm: float) -> BeamCase:

@@ -22,8 +22,9 @@ import numpy as np
 from lumenforce.errors import LumenForceError
 
 CONTACT_COLUMNS = ("frame", "t_s", "contact_id", "s_mm", "x_mm", "y_mm", "fx_N", "fy_N", "f_N",
-                   "fn_N", "ft_N")
-"""contacts.csv: one row per contact and frame (SI-ish units: s, mm, N)."""
+                   "fn_N", "ft_N", "f_lo_N", "f_hi_N")
+"""contacts.csv: one row per contact and frame (SI-ish units: s, mm, N); f_lo_N, f_hi_N: the
+90 % interval of f_N (empty where unknown, and in a simulation's truth, which is exact)."""
 FRAME_COLUMNS = ("frame", "t_s", "status", "length_mm", "tip_x_mm", "tip_y_mm", "n_contacts",
                  "max_f_N", "max_stress_MPa", "shape_rmse_mm", "shape_maxe_mm", "seconds")
 """frames.csv: one row per frame; status ok, suspect (forces shown, the model misses the

@@ -64,12 +64,18 @@ def frame_message(result: Any, *, captured_unix_s: float, latency_ms: float,
                   source_frame: int | None = None) -> dict[str, Any]:
     """The "frame" message of one FrameResult (see the module docstring for units);
     source_frame: the frame's number at its source (a video file's frame number, as in
-    analyze's `frame` column; the running index for a live camera)."""
+    analyze's `frame` column; the running index for a live camera). Each contact carries
+    f_lo_N, f_hi_N (the 90 % interval of its f_N, null: unknown); max_f_lo_N, max_f_hi_N
+    are the interval of the contact with the largest f_N (null without contacts)."""
     ok = result.status in WITH_FORCES
-    contacts = [{"id": int(c["contact_id"]), "x_mm": num(c["x_mm"], 4),
-                 "y_mm": num(c["y_mm"], 4), "fx_N": num(c["fx_N"]), "fy_N": num(c["fy_N"]),
-                 "f_N": num(c["f_N"]), "fn_N": num(c["fn_N"]), "ft_N": num(c["ft_N"]),
-                 "s_mm": num(c["s_mm"], 3)} for c in result.contacts]
+    contacts: list[dict[str, Any]] = [
+        {"id": int(c["contact_id"]), "x_mm": num(c["x_mm"], 4),
+         "y_mm": num(c["y_mm"], 4), "fx_N": num(c["fx_N"]), "fy_N": num(c["fy_N"]),
+         "f_N": num(c["f_N"]), "fn_N": num(c["fn_N"]), "ft_N": num(c["ft_N"]),
+         "f_lo_N": num(c["f_lo_N"]), "f_hi_N": num(c["f_hi_N"]),
+         "s_mm": num(c["s_mm"], 3)} for c in result.contacts]
+    top = max((c for c in contacts if c["f_N"] is not None),
+              key=lambda c: c["f_N"], default=None)  # the interval of the largest CF
     sum_fx, sum_fy = contact_sum(result.contacts) if ok else (math.nan, math.nan)
     tip = [num(result.tip_mm[0], 4), num(result.tip_mm[1], 4)]
     return {
@@ -82,7 +88,10 @@ def frame_message(result: Any, *, captured_unix_s: float, latency_ms: float,
                           else np.round(np.asarray(centerline_mm, float), 3).tolist()),
         "tip_mm": tip if None not in tip else None,
         "contacts": contacts,
-        "max_f_N": num(result.max_f_N), "max_stress_MPa": num(result.max_stress_MPa, 3),
+        "max_f_N": num(result.max_f_N),
+        "max_f_lo_N": None if top is None else top["f_lo_N"],
+        "max_f_hi_N": None if top is None else top["f_hi_N"],
+        "max_stress_MPa": num(result.max_stress_MPa, 3),
         "stress_MPa": ([] if stress is None else np.round(stress, 3).tolist()),
         "shape_rmse_mm": num(result.shape_rmse_mm, 4),
         "length_mm": num(result.length_mm, 3),

@@ -587,7 +587,9 @@ class Runtime:
                        ) -> dict[str, Any]:
         d = self.settings.guidewire.diameter_mm if diameter_mm is None else float(diameter_mm)
         try:
-            gw = GuidewireConfig.model_validate({"profile": profile, "diameter_mm": d},
+            gw = GuidewireConfig.model_validate({"profile": profile, "diameter_mm": d,
+                                                 "ei_tolerance":
+                                                     self.settings.guidewire.ei_tolerance},
                                                 context={"base_dir": self.data_dir})
         except ValidationError as exc:
             raise _section_error("guidewire", exc) from None

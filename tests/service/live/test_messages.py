@@ -110,3 +110,41 @@ def test_image_message_scales_mm_per_px_with_the_downscale():
     m = msg.image_message(4, img, width_px=640, quality=70, mm_per_px=(0.2, 0.2))
     assert (m["width"], m["height"]) == (640, 360)
     assert math.isclose(m["mm_per_px_x"], 0.6) and math.isclose(m["mm_per_px_y"], 0.6)
+
+
+def _contact(contact_id: int, f_N: float, lo: float, hi: float) -> dict:
+    return {"contact_id": contact_id, "s_mm": 20.0 * contact_id, "x_mm": 1.0, "y_mm": 2.0,
+            "fx_N": f_N, "fy_N": 0.0, "f_N": f_N, "fn_N": f_N, "ft_N": 0.0, "f_lo_N": lo,
+            "f_hi_N": hi, "point_px": (5, 6)}
+
+
+def test_frame_message_carries_the_contacts_intervals_and_the_largest_ones():
+    contacts = [_contact(0, 0.05, 0.04, 0.07), _contact(1, 0.2, 0.15, 0.26),
+                _contact(2, 0.1, math.nan, math.nan)]
+    result = FrameResult(5, 0.5, "ok", length_mm=80.0, tip_mm=(1.0, 2.0), contacts=contacts,
+                         max_f_N=0.2)
+    m = msg.frame_message(result, captured_unix_s=1.0, latency_ms=2.0, centerline_mm=None,
+                          stress=None, over_limit=False, recording_trial=3)
+    json.dumps(m, allow_nan=False)  # NaN goes out as null
+    assert [(c["id"], c["f_lo_N"], c["f_hi_N"]) for c in m["contacts"]] == [
+        (0, 0.04, 0.07), (1, 0.15, 0.26), (2, None, None)]
+    assert (m["max_f_N"], m["max_f_lo_N"], m["max_f_hi_N"]) == (0.2, 0.15, 0.26)
+    # the largest contact without an interval: the frame's interval is unknown too
+    unknown = FrameResult(6, 0.6, "ok", contacts=[_contact(0, 0.05, 0.04, 0.07),
+                                                  _contact(1, 0.3, math.nan, math.nan)],
+                          max_f_N=0.3)
+    m = msg.frame_message(unknown, captured_unix_s=1.0, latency_ms=2.0, centerline_mm=None,
+                          stress=None, over_limit=False, recording_trial=None)
+    assert (m["max_f_lo_N"], m["max_f_hi_N"]) == (None, None)
+    # the recorder's rows: the interval as given, NaN -> None
+    rows = msg.contact_rows(result)
+    assert [(r["contact_id"], r["f_lo_N"], r["f_hi_N"]) for r in rows] == [
+        (0, 0.04, 0.07), (1, 0.15, 0.26), (2, None, None)]
+    assert "point_px" not in rows[0] and (rows[0]["frame"], rows[0]["t_s"]) == (5, 0.5)
+
+
+def test_a_frame_without_contacts_has_no_interval():
+    for result in (FrameResult(3, 0.1, "no_wire"), FrameResult(4, 0.2, "ok", max_f_N=0.0)):
+        m = msg.frame_message(result, captured_unix_s=1.0, latency_ms=2.0, centerline_mm=None,
+                              stress=None, over_limit=False, recording_trial=None)
+        assert m["contacts"] == [] and m["max_f_lo_N"] is None and m["max_f_hi_N"] is None

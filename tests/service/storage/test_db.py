@@ -37,12 +37,12 @@ def _tables(url: str) -> set[str]:
 
 def test_up_down_up(db_url: str) -> None:
     assert current_revision(db_url) is None
-    assert upgrade(db_url) == head_revision() == "0005"
+    assert upgrade(db_url) == head_revision() == "0006"
     assert _tables(db_url) == TABLES
     assert downgrade(db_url, "base") is None
     assert _tables(db_url) == set()
     assert current_revision(db_url) is None
-    assert upgrade(db_url) == "0005"
+    assert upgrade(db_url) == "0006"
     assert _tables(db_url) == TABLES
 
 
@@ -63,7 +63,8 @@ def test_the_tare_and_rig_migrations_keep_what_was_recorded_before_them(db_url: 
         with engine.connect() as conn:
             row = conn.execute(text("SELECT * FROM resultants")).mappings().one()
         # 0003 gives the trials recorded before rigs the migrating service's rig
-        assert upgrade(db_url, rig_name="bench-2") == "0005"  # 0003 rig, 0004 config, 0005 replay
+        # 0003 rig, 0004 config, 0005 replay, 0006 the contacts' force intervals
+        assert upgrade(db_url, rig_name="bench-2") == "0006"
         with engine.connect() as conn:
             trial = conn.execute(text("SELECT * FROM trials")).mappings().one()
     finally:
@@ -117,7 +118,7 @@ def test_sqlite_engine_pragmas_and_folder(tmp_path: Path) -> None:
 
 def test_config_functions_use_the_rig_database(tmp_path: Path) -> None:
     config = rig_config_from_dict({"server": {"data_dir": str(tmp_path / "data")}}, environ={})
-    assert upgrade_from_config(config) == "0005"
+    assert upgrade_from_config(config) == "0006"
     assert (tmp_path / "data" / "lumenforce.sqlite").is_file()
     assert downgrade_from_config(config, "base") is None
     assert current_revision(config.database_url()) is None

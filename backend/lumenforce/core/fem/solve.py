@@ -26,7 +26,11 @@ def model_for(case: BeamCase, contact_s_mm: np.ndarray | None = None) -> BeamMod
     lengths (their guesses unless given): a point force inside an element costs ~1 % of it."""
     required = np.concatenate([case.prescribed[:, 0], case.loads[:, 0]])
     soft = case.contacts[:, 0] if contact_s_mm is None else contact_s_mm
-    s_nodes = node_positions(case.length_mm, case.elements, required, soft)
+    return model_on_nodes(case, node_positions(case.length_mm, case.elements, required, soft))
+
+
+def model_on_nodes(case: BeamCase, s_nodes: np.ndarray) -> BeamModel:
+    """The case's wire meshed with nodes at `s_nodes` (mm from the base)."""
     ei = ArcProfile.from_tip_table(case.ei_profile, case.length_mm)
     curvature = (ArcProfile.constant(0.0, case.length_mm) if case.rest_curvature is None
                  else ArcProfile.from_tip_table(case.rest_curvature, case.length_mm))
@@ -243,6 +247,30 @@ def solve_beam(case: BeamCase) -> BeamResult:
     t0 = time.perf_counter()
     model, sol = solve_parsed(case)
     return beam_result(case, model, sol, time.perf_counter() - t0)
+
+
+def resolve_near(case: BeamCase, result: BeamResult, variants: list[BeamCase],
+                 settings: NewtonSettings | None = None) -> list[np.ndarray | None]:
+    """The forces of cases that differ a little from `case` (moved points, turned normals),
+    each solved from `result` (the solution of `case`) on its mesh: per variant (k, 2), the
+    walls' forces on the wire (in case order) then the supports' at the prescribed points,
+    or None where a variant does not converge. For finite-difference sensitivities: a few
+    Newton iterations each, no meshing and no start search."""
+    model = model_on_nodes(case, result.shape[:, 0])
+    xy, psi = result.shape[:, 1:3].copy(), result.shape[:, 3].copy()
+    pins = np.array([model.node_index(s) for s in case.prescribed[:, 0]], dtype=int)
+    out: list[np.ndarray | None] = []
+    for variant in variants:
+        problem = problem_for(variant, model)
+        lam0 = np.einsum("ij,ij->i", result.contact_f_N, variant.contacts[:, 3:5])
+        try:
+            sol = NewtonSolver(problem, settings).solve(xy, psi, lam0)
+        except ConvergenceError:
+            out.append(None)
+            continue
+        walls = sol.multipliers[:, None] * variant.contacts[:, 3:5]
+        out.append(np.vstack([walls, sol.support_force.reshape(-1, 3)[pins, :2]]))
+    return out
 
 
 def solve_case(case: dict[str, Any]) -> dict[str, Any]:

@@ -110,7 +110,8 @@ class FrameRecord(Base):
 
 
 class ContactRecord(Base):
-    """One estimated contact of one frame (contacts.csv)."""
+    """One estimated contact of one frame (contacts.csv); f_lo_N, f_hi_N: the 90 % interval
+    of f_N (NULL where unknown, and in rows recorded before migration 0006)."""
 
     __tablename__ = "contacts"
     __table_args__ = (Index("ix_contacts_trial_id_frame", "trial_id", "frame"),)
@@ -128,6 +129,8 @@ class ContactRecord(Base):
     f_N: Mapped[float | None]
     fn_N: Mapped[float | None]
     ft_N: Mapped[float | None]
+    f_lo_N: Mapped[float | None]
+    f_hi_N: Mapped[float | None]
 
 
 class ResultantRecord(Base):
