@@ -116,3 +116,24 @@ def test_a_turned_normal_and_a_turned_base_widen_the_interval():
     # same interval as that position error
     (lo_p, hi_p), = force_intervals(fit, measured, replace(base, position_mm=A_MM * 0.01))
     assert hi_b - lo_b == pytest.approx(hi_p - lo_p, rel=0.05)
+
+
+def test_the_one_step_response_matches_full_solves_of_the_moved_walls():
+    from lumenforce.core.fem.solve import resolve_near, solve_beam
+
+    measured, fit = _fit(0.01)
+    case = fit.case
+    moved = case.contacts.copy()
+    moved[0, 1:3] += 0.05 * moved[0, 3:5]
+    turned = case.contacts.copy()
+    c, s = math.cos(0.05), math.sin(0.05)
+    nx, ny = turned[0, 3:5]
+    turned[0, 3:5] = (c * nx - s * ny, s * nx + c * ny)
+    variants = [replace(case, contacts=moved), replace(case, contacts=turned)]
+    f0 = float(np.hypot(*fit.solved.contact_f_N[0]))
+    for got, variant in zip(resolve_near(case, fit.solved, variants), variants, strict=True):
+        full = solve_beam(replace(variant, initial=fit.solved.warm_start()))
+        change_full = float(np.hypot(*full.contact_f_N[0])) - f0
+        change_linear = float(np.hypot(*got[0])) - f0
+        assert abs(change_full) > 1e-5
+        assert change_linear == pytest.approx(change_full, rel=0.05)

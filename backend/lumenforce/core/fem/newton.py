@@ -138,6 +138,7 @@ class NewtonSolver:
         self.compiled = self.settings.kernels == "compiled"
         self._contact_sliding = ~self.contacts.held
         self._no_sliding = np.zeros(len(self.contacts), dtype=bool)
+        self._linear_cache: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
 
     def solve(self, xy: np.ndarray, psi: np.ndarray, multipliers: np.ndarray,
               increments: int | None = None) -> Solution:
@@ -174,10 +175,43 @@ class NewtonSolver:
                 dt *= 2.0
         return self._solution(state, 1.0, steps)
 
-    def _terms(self, xy, psi, s_contact, slide: bool = True) -> ContactTerms:
-        """Contact terms; with slide, each material point first moves to the wire's closest
-        point to its wall point (a fixed-point update inside Newton)."""
-        model, contacts = self.problem.model, self.contacts
+    def linear_multipliers(self, xy: np.ndarray, psi: np.ndarray, lam: np.ndarray,
+                           s_contact: np.ndarray, walls: tuple[WallContact, ...]) -> np.ndarray:
+        """The contact multipliers one Newton step from an equilibrium (xy, psi, lam) of this
+        problem with its walls replaced by `walls` (as many, moved or turned a little): the
+        first-order response of the contact forces to the walls' geometry. The elements'
+        tangent is evaluated once per state and reused for every call at it."""
+        cached = self._linear_cache
+        if cached is None or cached[0] is not xy or cached[1] is not psi:
+            el, residual, band = self._elements(xy, psi)
+            if band is None:
+                band = self.assembler.band(element_tangent(self.problem.model, el))
+            if self.has_loads:
+                residual = residual - self.problem.load_vector
+            self._linear_cache = cached = (xy, psi, residual, band)
+        unbalance, band = cached[2], cached[3].copy()
+        contacts = ContactSet.of(walls)
+        terms = self._terms(xy, psi, s_contact, contacts=contacts)
+        n_c = len(lam)
+        grads = np.zeros((self.assembler.n_dofs, n_c))
+        grads[terms.dofs, self._contact_cols] = terms.gradient
+        self.assembler.add_diagonal(band, terms.dofs[:, [2, 5]].ravel(),
+                                    (-lam[:, None] * terms.hessian_rot).ravel())
+        try:
+            _, lam_new = self._linear_step(band, unbalance.copy(), np.zeros(len(self.fixed)),
+                                           grads, terms, lam, -terms.gap_mm)
+        except _Diverged:
+            raise ConvergenceError("the linearised contact system is singular",
+                                   self.history) from None
+        return np.asarray(lam_new)
+
+    def _terms(self, xy, psi, s_contact, slide: bool = True,
+               contacts: ContactSet | None = None) -> ContactTerms:
+        """Contact terms (of `contacts`, default the problem's); with slide, each material
+        point first moves to the wire's closest point to its wall point (a fixed-point update
+        inside Newton)."""
+        model = self.problem.model
+        contacts = self.contacts if contacts is None else contacts
         if not self.compiled:
             return contact_terms(model, xy, psi, contacts, s_contact, slide)
         k = len(contacts)

@@ -251,26 +251,40 @@ def solve_beam(case: BeamCase) -> BeamResult:
 
 def resolve_near(case: BeamCase, result: BeamResult, variants: list[BeamCase],
                  settings: NewtonSettings | None = None) -> list[np.ndarray | None]:
-    """The forces of cases that differ a little from `case` (moved points, turned normals),
-    each solved from `result` (the solution of `case`) on its mesh: per variant (k, 2), the
-    walls' forces on the wire (in case order) then the supports' at the prescribed points,
-    or None where a variant does not converge. For finite-difference sensitivities: a few
-    Newton iterations each, no meshing and no start search."""
+    """The forces of cases that differ a little from `case` (walls moved or turned, pinned
+    points moved), from `result` (the solution of `case`) on its mesh: per variant (k, 2),
+    the walls' forces on the wire (in case order) then the supports' at the prescribed
+    points, or None where a variant does not converge. For sensitivities: with no prescribed
+    points, one Newton step from the solution (the first-order response, one element
+    evaluation for all); else each variant solved warm, a few iterations."""
     model = model_on_nodes(case, result.shape[:, 0])
     xy, psi = result.shape[:, 1:3].copy(), result.shape[:, 3].copy()
+    if not len(case.prescribed):
+        solver = NewtonSolver(problem_for(case, model), settings)
+        lam = np.einsum("ij,ij->i", result.contact_f_N, case.contacts[:, 3:5])
+        out: list[np.ndarray | None] = []
+        for variant in variants:
+            try:
+                lam_v = solver.linear_multipliers(xy, psi, lam, result.contact_s_mm,
+                                                  problem_for(variant, model).contacts)
+            except ConvergenceError:
+                out.append(None)
+                continue
+            out.append(lam_v[:, None] * variant.contacts[:, 3:5])
+        return out
     pins = np.array([model.node_index(s) for s in case.prescribed[:, 0]], dtype=int)
-    out: list[np.ndarray | None] = []
+    solved: list[np.ndarray | None] = []
     for variant in variants:
         problem = problem_for(variant, model)
         lam0 = np.einsum("ij,ij->i", result.contact_f_N, variant.contacts[:, 3:5])
         try:
             sol = NewtonSolver(problem, settings).solve(xy, psi, lam0)
         except ConvergenceError:
-            out.append(None)
+            solved.append(None)
             continue
         walls = sol.multipliers[:, None] * variant.contacts[:, 3:5]
-        out.append(np.vstack([walls, sol.support_force.reshape(-1, 3)[pins, :2]]))
-    return out
+        solved.append(np.vstack([walls, sol.support_force.reshape(-1, 3)[pins, :2]]))
+    return solved
 
 
 def solve_case(case: dict[str, Any]) -> dict[str, Any]:
