@@ -12,6 +12,7 @@ from lumenforce.analysis.pipeline import FrameAnalyzer
 from lumenforce.core.calibration import Calibration
 from lumenforce.core.profiles import get_profile
 from lumenforce.core.segmentation.types import SegmentationParams
+from lumenforce.core.uncertainty import MODEL_REL_SIGMA, Z90
 from lumenforce.sim.render import RenderStyle, render_frame, render_roadmap
 from lumenforce.sim.scene import image_scene
 
@@ -49,9 +50,12 @@ def test_a_noisier_camera_gives_wider_intervals_measured_from_the_frame(scene):
     quiet = _analyse(scene, noise_sigma=2.0, ei_tolerance=0.0)
     noisy = _analyse(scene, noise_sigma=14.0, ei_tolerance=0.0)
     assert noisy.position_sigma_mm > quiet.position_sigma_mm
-    widths = [[(c["f_hi_N"] - c["f_lo_N"]) / c["f_N"] for _, c in _matched(scene, r)]
-              for r in (quiet, noisy)]
-    assert np.median(widths[1]) > 1.2 * np.median(widths[0])
+    # the measured part of each interval: its sigma without the model's constant relative
+    # one (variances add)
+    measured = [[math.sqrt(max(((c["f_hi_N"] - c["f_N"]) / (Z90 * c["f_N"])) ** 2
+                               - MODEL_REL_SIGMA**2, 0.0)) for _, c in _matched(scene, r)]
+                for r in (quiet, noisy)]
+    assert np.median(measured[1]) > 1.2 * np.median(measured[0]) > 0
 
 
 def test_the_ei_tolerance_widens_every_interval(scene):

@@ -12,3 +12,6 @@ def test_the_analysis_bench_times_solved_frames_against_the_blur():
     assert out["analysis_ms"] > out["blur_ms"] > 0
     assert out["ratio"] == out["analysis_ms"] / out["blur_ms"]
     assert any("target <= 4" in line for line in lines)
+    # the intervals are timed inside the analysis: a part of it, and reported
+    assert 0 < out["interval_ms"] < out["analysis_ms"]
+    assert any("intervals" in line for line in lines)

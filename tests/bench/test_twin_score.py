@@ -49,3 +49,28 @@ def test_pooled_figures_and_the_verdicts():
     out = report([a], lines.append)
     assert out["targets"]["recall >= 0.95"] is False
     assert any("NOT met" in line for line in lines)
+
+
+def test_the_intervals_coverage_and_width_by_band():
+    def est(frame, x, f, lo, hi):
+        return {**_row(frame, x, f), "f_lo_N": lo, "f_hi_N": hi}
+
+    estimate = [est(0, 0.5, 0.011, 0.008, 0.012),   # holds the true 0.010
+                est(0, 20.0, 0.045, 0.040, 0.048),  # misses the true 0.050
+                est(1, 0.2, 0.009, math.nan, math.nan),  # no interval: not counted
+                est(1, 20.0, 0.150, 0.100, 0.250)]  # holds the true 0.200
+    s = score_trial(TRUTH, estimate, FRAMES)
+    weak, middle, strong = s["intervals"]["bands"]
+    assert (weak["n"], weak["coverage"]) == (1, 1.0)
+    assert weak["width"] == pytest.approx(0.004 / 0.011)
+    assert (middle["n"], middle["coverage"]) == (1, 0.0)
+    assert (strong["n"], strong["coverage"]) == (1, 1.0)
+    assert s["intervals"]["all"]["coverage"] == pytest.approx(2 / 3)
+    # a suspect frame's intervals are not counted
+    suspect = score_trial(TRUTH, estimate, [FRAMES[0], {**FRAMES[1], "status": "suspect"}])
+    assert suspect["intervals"]["all"]["n"] == 2
+    s.update(phantom="p", scenario="s", reached=True, simulate_s=1.0, analyze_s=1.0)
+    lines: list[str] = []
+    out = report([s], lines.append)
+    assert out["targets"]["90 % intervals hold 85-95 % of true forces in every band"] is False
+    assert any("90 % intervals" in line for line in lines)

@@ -45,8 +45,13 @@ class Comparison:
         return {k: getattr(self, k) for k in self.__dataclass_fields__}
 
 
+def _optional(text: str | None) -> float:
+    return float(text) if text not in (None, "") else math.nan
+
+
 def read_contacts(path: Path) -> list[dict[str, float]]:
-    """The rows of a contacts.csv (frame, x_mm, y_mm, fn_N, f_N as numbers)."""
+    """The rows of a contacts.csv (frame, x_mm, y_mm, fn_N, f_N as numbers; f_lo_N and f_hi_N
+    too, NaN where the file has none: a truth, or a file from before the intervals)."""
     rows = []
     try:
         with path.open(newline="") as f:
@@ -54,7 +59,9 @@ def read_contacts(path: Path) -> list[dict[str, float]]:
             for line, row in enumerate(reader, start=2):
                 try:
                     rows.append({"frame": int(row["frame"]), **{
-                        k: float(row[k]) for k in ("x_mm", "y_mm", "fn_N", "f_N")}})
+                        k: float(row[k]) for k in ("x_mm", "y_mm", "fn_N", "f_N")},
+                        "f_lo_N": _optional(row.get("f_lo_N")),
+                        "f_hi_N": _optional(row.get("f_hi_N"))})
                 except (KeyError, TypeError, ValueError):
                     raise CompareError(f"{path}, line {line}: needs numeric frame, x_mm, y_mm, "
                                        "fn_N and f_N") from None
@@ -80,17 +87,42 @@ def _strongest(rows: list[Mapping[str, float]]) -> tuple[int, float, float, floa
 @dataclass(frozen=True)
 class Matches:
     """Matched contact pairs (arrays over the pairs): frame, true and estimated normal force
-    (N) and the estimate's distance (mm); truth: how many truth contacts there were."""
+    (N) and the estimate's distance (mm); truth: how many truth contacts there were; the true
+    and estimated force magnitudes and the estimate's 90 % interval (NaN: none)."""
 
     frame: np.ndarray
     truth_fn_N: np.ndarray
     estimate_fn_N: np.ndarray
     distance_mm: np.ndarray
     truth: int
+    truth_f_N: np.ndarray
+    estimate_f_N: np.ndarray
+    estimate_lo_N: np.ndarray
+    estimate_hi_N: np.ndarray
 
     @property
     def rel_error(self) -> np.ndarray:
         return (self.estimate_fn_N - self.truth_fn_N) / self.truth_fn_N
+
+    def coverage(self, lo_N: float = 0.0, hi_N: float = math.inf) -> dict[str, float]:
+        """Of the pairs with an interval and a true |F| in [lo_N, hi_N): how many, the
+        fraction whose true |F| lies in its interval, and the median width relative to the
+        estimate."""
+        known = (np.isfinite(self.estimate_lo_N) & np.isfinite(self.estimate_hi_N)
+                 & (self.truth_f_N >= lo_N) & (self.truth_f_N < hi_N))
+        t, lo, hi = self.truth_f_N[known], self.estimate_lo_N[known], self.estimate_hi_N[known]
+        inside = (lo <= t) & (t <= hi)
+        width = (hi - lo) / np.maximum(self.estimate_f_N[known], 1e-12)
+        return {"n": int(known.sum()),
+                "coverage": float(inside.mean()) if len(t) else math.nan,
+                "width": float(np.median(width)) if len(t) else math.nan}
+
+    @classmethod
+    def joined(cls, parts: Sequence[Matches]) -> Matches:
+        """The pairs of several comparisons together."""
+        fields: dict[str, Any] = {name: np.concatenate([getattr(m, name) for m in parts])
+                                  for name in cls.__dataclass_fields__ if name != "truth"}
+        return cls(truth=sum(m.truth for m in parts), **fields)
 
 
 def match_contacts(truth_rows: Sequence[Mapping[str, float]],
@@ -100,7 +132,7 @@ def match_contacts(truth_rows: Sequence[Mapping[str, float]],
     the assignment of least total distance, a pair kept within match_mm."""
     truth = [r for r in truth_rows if r["fn_N"] >= min_truth_N]
     estimates = _by_frame(estimate_rows)
-    pairs: list[tuple[int, float, float, float]] = []
+    pairs: list[tuple[float, ...]] = []
     for frame, rows in _by_frame(truth).items():
         found = estimates.get(frame, [])
         if not found:
@@ -111,9 +143,12 @@ def match_contacts(truth_rows: Sequence[Mapping[str, float]],
         ti, ei = linear_sum_assignment(distance)
         for i, j in zip(ti, ei, strict=True):
             if distance[i, j] <= match_mm:
-                pairs.append((frame, rows[i]["fn_N"], found[j]["fn_N"], distance[i, j]))
-    cols = np.array(pairs, dtype=float).reshape(-1, 4).T
-    return Matches(cols[0].astype(int), cols[1], cols[2], cols[3], len(truth))
+                est = found[j]
+                pairs.append((frame, rows[i]["fn_N"], est["fn_N"], distance[i, j],
+                              rows[i]["f_N"], est["f_N"], est.get("f_lo_N", math.nan),
+                              est.get("f_hi_N", math.nan)))
+    cols = np.array(pairs, dtype=float).reshape(-1, 8).T
+    return Matches(cols[0].astype(int), cols[1], cols[2], cols[3], len(truth), *cols[4:])
 
 
 def compare_contacts(truth_rows: Sequence[Mapping[str, float]],

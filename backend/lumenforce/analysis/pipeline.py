@@ -59,6 +59,7 @@ class FrameResult:
     message: str = ""
     stress_MPa: np.ndarray | None = None
     position_sigma_mm: float = math.nan
+    interval_seconds: float = 0.0  # of `seconds`, what the force intervals took
 
 
     def frame_row(self) -> dict[str, Any]:
@@ -180,9 +181,11 @@ class FrameAnalyzer:
         walls = np.array([self.plane.points_to_mm(
             np.asarray(seg.contacts[i].wall_px, float)[None, :])[0] for i in used]).reshape(-1, 2)
         ids = self.tracker.update(np.array([f["s_mm"] for f in forces]), walls)
+        t_interval = time.perf_counter()
         errors = frame_errors(measured, fit, seg.contacts, seg.centerline.points_px,
                               self.boundary, self.plane.mm_per_px_nominal, self.ei_tolerance)
         intervals = force_intervals(fit, measured, errors)
+        result.interval_seconds = time.perf_counter() - t_interval
         result.position_sigma_mm = errors.position_mm
         contacts: list[dict[str, Any]] = []
         for force, contact_id, i, (lo, hi) in zip(forces, ids, used, intervals.tolist(),

@@ -94,7 +94,7 @@ def run_analysis_bench(repeats: int = 50, echo: Callable[[str], None] = print
     order = images + images[-2:0:-1]
     threads = cv2.getNumThreads()
     cv2.setNumThreads(1)
-    times: dict[str, list[float]] = {"analysis": [], "blur": []}
+    times: dict[str, list[float]] = {"analysis": [], "blur": [], "intervals": []}
     statuses: list[str] = []
     contacts = 0
     try:
@@ -108,19 +108,24 @@ def run_analysis_bench(repeats: int = 50, echo: Callable[[str], None] = print
             if k >= len(order):
                 times["analysis"].append(t1 - t0)
                 times["blur"].append(t2 - t1)
+                times["intervals"].append(result.interval_seconds)
                 statuses.append(result.status)
                 contacts += len(result.contacts)
     finally:
         cv2.setNumThreads(threads)
     analysis_ms = 1e3 * statistics.median(times["analysis"])
     blur_ms = 1e3 * statistics.median(times["blur"])
+    interval_ms = 1e3 * statistics.median(times["intervals"])
     out = {"analysis_ms": analysis_ms, "blur_ms": blur_ms, "ratio": analysis_ms / blur_ms,
+           "interval_ms": interval_ms, "interval_share": interval_ms / analysis_ms,
            "ok_fraction": statuses.count("ok") / len(statuses),
            "contacts_per_frame": contacts / len(statuses), "repeats": repeats}
     echo(f"analysis bench: the twin's 1080p frames, {len(images)} consecutive ones played "
          f"forth and back, {out['contacts_per_frame']:.1f} contacts a frame, "
          f"{100 * out['ok_fraction']:.0f} % ok, one core, {repeats} repeats (interleaved)")
     echo(f"  whole analysis      {analysis_ms:7.2f} ms (median: segment + measure + solve)")
+    echo(f"  of it, intervals    {interval_ms:7.2f} ms (median: the 90 % force intervals, "
+         f"{100 * out['interval_share']:.0f} % of the analysis)")
     echo(f"  GaussianBlur 5x5    {blur_ms:7.2f} ms (median, same frames)")
     met = "met" if out["ratio"] <= ANALYSIS_TARGET else "NOT met"
     echo(f"  ratio               {out['ratio']:7.1f} x (target <= {ANALYSIS_TARGET:g}: {met})")

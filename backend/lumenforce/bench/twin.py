@@ -38,6 +38,14 @@ DEFAULT_TRIALS = (("aortic-arch", "rcca"), ("aortic-arch", "lsa"), ("bovine-arch
                   ("bovine-arch", "lsa"))
 TARGETS = {"median": 0.05, "signed": 0.02, "strong": 0.07, "recall": 0.95, "max_cf": 0.10,
            "max_cf_mm": 5.0}
+COVERAGE_RANGE = (0.85, 0.95)  # issue 17: of true forces inside their 90 % interval, per band
+
+
+def interval_figures(matches: Matches) -> dict[str, Any]:
+    """The 90 % intervals' coverage of the true |F| and their median width relative to the
+    estimate: over all matched contacts with an interval and per force band."""
+    return {"all": matches.coverage(BANDS_N[0][0]),
+            "bands": [matches.coverage(lo, hi) for lo, hi in BANDS_N]}
 
 
 def _read_frames(path: Path) -> list[dict[str, Any]]:
@@ -95,18 +103,17 @@ def score_trial(truth_rows: Sequence[dict[str, float]], estimate_rows: Sequence[
         "frames": len(frame_rows),
         "negative_fn": sum(r["fn_N"] < 0 for r in estimate_rows),
         "_matches": matches,
+        # the intervals of the frames shown as ok (a suspect frame says its forces may be off)
+        "_ok_matches": (ok := match_contacts(truth_rows, shown, MATCH_MM, MIN_TRUTH_N)),
+        "intervals": interval_figures(ok),
     }
 
 
 def pooled(scores: Iterable[dict[str, Any]]) -> dict[str, Any]:
     """The figures over all trials' matched contacts together (maxima: the worst trial)."""
     scores = list(scores)
-    parts = [s["_matches"] for s in scores]
-    matches = Matches(np.concatenate([m.frame for m in parts]),
-                      np.concatenate([m.truth_fn_N for m in parts]),
-                      np.concatenate([m.estimate_fn_N for m in parts]),
-                      np.concatenate([m.distance_mm for m in parts]),
-                      sum(m.truth for m in parts))
+    matches = Matches.joined([s["_matches"] for s in scores])
+    intervals = interval_figures(Matches.joined([s["_ok_matches"] for s in scores]))
     err = matches.rel_error
     strong = matches.truth_fn_N >= 0.030
     return {
@@ -122,6 +129,7 @@ def pooled(scores: Iterable[dict[str, Any]]) -> dict[str, Any]:
         "flagged_frames": sum(s["flagged_frames"] for s in scores),
         "frames": sum(s["frames"] for s in scores),
         "negative_fn": sum(s["negative_fn"] for s in scores),
+        "intervals": intervals,
     }
 
 
@@ -174,6 +182,15 @@ def report(scores: list[dict[str, Any]], echo: Callable[[str], None]) -> dict[st
              f"{1e3 * s['jitter_p95_N']:7.1f} mN  {s['flagged_frames']:4d}/{s['frames']:<4d}"
              f" {s['negative_fn']:4d}  {s['simulate_s']:6.0f} s {s['analyze_s']:6.0f} s"
              + ("" if s["reached"] else "  (target not reached)"))
+    echo("")
+    echo(f"90 % intervals (ok frames): true |F| inside / median width relative to the estimate"
+         f"\n{'trial':26s} all              5-30 mN          30-100 mN        >100 mN")
+    for name, figures in [*((f"{s['phantom']} {s['scenario']}", s["intervals"])
+                            for s in scores), ("pooled", total["intervals"])]:
+        cells = [figures["all"], *figures["bands"]]
+        echo(f"{name:26s} " + " ".join(f"{_pct(c['coverage'])} {c['width']:4.2f} ({c['n']:4d})"
+                                       for c in cells))
+    lo_cov, hi_cov = COVERAGE_RANGE
     checks = {
         "median |error| <= 5 %": total["median"] <= TARGETS["median"],
         "signed median within +-2 %": abs(total["signed"]) <= TARGETS["signed"],
@@ -181,6 +198,8 @@ def report(scores: list[dict[str, Any]], echo: Callable[[str], None]) -> dict[st
         "recall >= 0.95": total["recall"] >= TARGETS["recall"],
         "each max CF within 10 %": total["max_cf_error"] <= TARGETS["max_cf"],
         "each max CF within 5 mm": total["max_cf_mm"] <= TARGETS["max_cf_mm"],
+        "90 % intervals hold 85-95 % of true forces in every band": all(
+            lo_cov <= b["coverage"] <= hi_cov for b in total["intervals"]["bands"] if b["n"]),
     }
     echo("")
     for name, ok in checks.items():

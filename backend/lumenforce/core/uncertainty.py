@@ -11,7 +11,11 @@ The error sources, each measured in the frame it applies to:
   tip the wall's): large where the wire bends around a corner or a branch's lip;
 - the base tangent: the least-squares error of the base fit's derivative for that scatter;
 - the guidewire's EI: `[guidewire] ei_tolerance`, the relative half-width of the 90 % range
-  of the true EI around the profile.
+  of the true EI around the profile;
+- the inverse model's own error, MODEL_REL_SIGMA of the force: what the sources above do not
+  see (the wall friction the frictionless inverse leaves out, the segmentation's bias where
+  the wire's blur meets the wall's, the mesh). It is the one calibrated constant: measured on
+  the digital twin's trials (the README gives the coverage it yields, per force band).
 
 They are propagated by linearisation through the solver: one finite-difference re-solve per
 source (the wall point moved along its normal by its error, the normal turned by its error,
@@ -38,6 +42,7 @@ from .segmentation.types import ImageContact, VesselBoundary
 Z90 = 1.6448536269514722  # the standard normal's 95 % quantile: a central 90 % interval
 MIN_POSITION_MM = 0.005  # below this the centerline's scatter is subpixel rounding
 MIN_NORMAL_RAD = math.radians(1.0)  # a straight wall's normal is known to about a degree
+MODEL_REL_SIGMA = 0.115  # calibrated on 6 twin trials (901 contacts): 88 % coverage pooled
 NORMAL_SPREAD_PX = 12.0  # radius around a touching point whose wall normals are compared
 SAME_WALL_COS = 0.5  # normals of one wall's points agree with the contact's by more than this
 
@@ -45,12 +50,14 @@ SAME_WALL_COS = 0.5  # normals of one wall's points agree with the contact's by 
 @dataclass(frozen=True)
 class FrameErrors:
     """One frame's 1-sigma errors: the wire's position at the contacts (mm), each measured
-    contact's wall normal (rad), the base tangent (rad), and EI's 90 % relative tolerance."""
+    contact's normal (rad), the base tangent (rad), EI's 90 % relative tolerance, and the
+    model's own relative error (1-sigma, of the force)."""
 
     position_mm: float
     normal_rad: tuple[float, ...]
     base_angle_rad: float
     ei_tolerance: float
+    model_rel: float = 0.0
 
 
 def centerline_scatter_mm(centerline_mm: np.ndarray) -> float:
@@ -145,7 +152,8 @@ def frame_errors(measured: MeasuredWire, fit: InverseFit, seg_contacts: Sequence
     position_px = position / max(mm_per_px, 1e-12)
     return FrameErrors(position, tuple(normal_sigma_rad(boundary, c, centerline_px,
                                                         position_px) for c in seg_contacts),
-                       base if math.isfinite(base) else 0.0, float(ei_tolerance))
+                       base if math.isfinite(base) else 0.0, float(ei_tolerance),
+                       MODEL_REL_SIGMA)
 
 
 def _rotated(v: np.ndarray, angle: float) -> np.ndarray:
@@ -202,7 +210,7 @@ def force_intervals(fit: InverseFit, measured: MeasuredWire, errors: FrameErrors
                                                     for i in pin_sources], dtype=float))
                    if pin_sources and frame is not None else np.zeros((len(pin_sources), 2)))
     variants = _variants(case, pin_normals, errors, fit.used[:n_walls])
-    variance = (f_now * errors.ei_tolerance / Z90) ** 2
+    variance = (f_now * errors.ei_tolerance / Z90) ** 2 + (f_now * errors.model_rel) ** 2
     unknown = np.zeros(k, dtype=bool)
     for forces in resolve_near(case, solved, variants):
         if forces is None:
