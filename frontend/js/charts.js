@@ -1,4 +1,6 @@
-// uPlot charts: CF per contact vs time with the maximal CF band, the F/T resultant |F| vs the
+// uPlot charts: CF per contact vs time with the maximal CF shaded and, around each contact's
+// line, a translucent band of its 90 % interval (f_lo_N .. f_hi_N; a gap where the interval is
+// unknown, and in frames recorded before the intervals), the F/T resultant |F| vs the
 // maximal CF vs |sum of the estimated contact forces|, and the stress along the wire. Messages
 // append to buffers (windowed to the last 30 s); render() hands the newest data to uPlot on
 // requestAnimationFrame, at most once per frame and only when something changed.
@@ -11,6 +13,22 @@ const MAX_CONTACT_SERIES = 10;
 const AXIS = { stroke: "#c9d3df", grid: { stroke: "rgba(255,255,255,0.08)", width: 1 },
   ticks: { stroke: "rgba(255,255,255,0.25)", width: 1 }, font: "12px system-ui, sans-serif",
   labelFont: "600 12px system-ui, sans-serif" };
+
+const BAND_ALPHA = 0.22;
+
+/** The runs [first, last] of indices where both lo[i] and hi[i] are finite numbers (an
+ * interval is known): the CF chart fills a band over each run, a gap between them. */
+export function intervalRuns(lo, hi) {
+  const runs = [];
+  let start = -1;
+  const n = Math.min(lo.length, hi.length);
+  for (let i = 0; i <= n; i++) {
+    const known = i < n && Number.isFinite(lo[i]) && Number.isFinite(hi[i]);
+    if (known && start < 0) start = i;
+    if (!known && start >= 0) { runs.push([start, i - 1]); start = -1; }
+  }
+  return runs;
+}
 
 function axis(label, extra = {}) { return { ...AXIS, label, labelSize: 18, size: 48, ...extra }; }
 
@@ -44,10 +62,14 @@ function trim(arrays) {
 export class Charts {
   constructor({ cf, resultant, stress, stressNote }) {
     this.limit = null;
+    this.cfEl = cf;
+    this.bandsShown = true;
+    this.cfBands = [];         // per contact series as last handed to uPlot: {color, lo, hi}
+    this.cfBandsDrawn = 0;     // contacts with a band in the last drawing (data-bands on #cf-chart)
     this.dirty = { cf: false, res: false, stress: false };
     this.stressNote = stressNote;
     // --- CF per contact: data [t, maxCF, ...per contact id]
-    this.cfT = []; this.cfMax = []; this.cfById = new Map(); // id -> {values, series index}
+    this.cfT = []; this.cfMax = []; this.cfById = new Map(); // id -> {values, lo, hi, color, series index}
     this.cfPlot = makePlot(cf, {
       legend: { live: false },
       cursor: { drag: { x: false, y: false } },
@@ -55,7 +77,8 @@ export class Charts {
       axes: [axis("t (s)"), axis("contact force (N)", { size: 56, values: (u, v) => v.map((x) => newtons(x)) })],
       series: [{ label: "t (s)" },
         { label: "maximal CF", stroke: "rgba(255,255,255,0.75)", width: 2, fill: "rgba(255,255,255,0.13)", points: { show: false } }],
-      hooks: { draw: [(u) => this._drawLimit(u)] },
+      // the bands under the lines (drawAxes: after the grid, before the series)
+      hooks: { drawAxes: [(u) => this._drawBands(u)], draw: [(u) => this._drawLimit(u)] },
     }, [[], []]);
     // --- resultant: [t, F/T |F|, maximal CF, |sum est|]
     this.rT = []; this.rFt = []; this.rMax = []; this.rSum = [];
@@ -85,6 +108,12 @@ export class Charts {
 
   setLimit(limit) { this.limit = limit; this.dirty.cf = true; }
 
+  /** Show or hide the interval bands (redrawn at once with the same data and scales). */
+  setBandsShown(shown) {
+    this.bandsShown = Boolean(shown);
+    this.cfPlot.redraw(false);
+  }
+
   /** Forget the buffers (the service's clock went back: a restarted service). */
   reset() {
     this.cfT.length = 0; this.cfMax.length = 0;
@@ -108,10 +137,14 @@ export class Charts {
       let entry = this.cfById.get(c.id);
       if (!entry) entry = this._addContactSeries(c.id, n);
       entry.values.push(c.f_N);
+      // the 90 % interval; null (unknown) or absent (a frame recorded before): a gap
+      entry.lo.push(c.f_lo_N ?? null); entry.hi.push(c.f_hi_N ?? null);
       seen.add(c.id);
     }
-    for (const [id, entry] of this.cfById) if (!seen.has(id)) entry.values.push(null);
-    const arrays = [this.cfT, this.cfMax, ...[...this.cfById.values()].map((e) => e.values)];
+    for (const [id, entry] of this.cfById) {
+      if (!seen.has(id)) { entry.values.push(null); entry.lo.push(null); entry.hi.push(null); }
+    }
+    const arrays = [this.cfT, this.cfMax, ...[...this.cfById.values()].flatMap((e) => [e.values, e.lo, e.hi])];
     trim(arrays);
     this._dropIdleContacts();
     this.dirty.cf = true;
@@ -159,7 +192,8 @@ export class Charts {
     const index = this.cfPlot.series.length;
     const color = PALETTE[(id - 1 + PALETTE.length) % PALETTE.length];
     this.cfPlot.addSeries({ label: `#${id}`, stroke: color, width: 1.8, points: { show: false } }, index);
-    const entry = { values: new Array(backfill).fill(null), index };
+    const entry = { values: new Array(backfill).fill(null), lo: new Array(backfill).fill(null),
+      hi: new Array(backfill).fill(null), color, index };
     this.cfById.set(id, entry);
     this.seriesChanged = true;
     if (this.cfById.size > MAX_CONTACT_SERIES) this._dropIdleContacts(true);
@@ -202,6 +236,44 @@ export class Charts {
     ctx.restore();
   }
 
+  /** Each contact's 90 % interval as a translucent band in its colour, a gap where unknown (a
+   * single known sample: a thin bar). Counts the contacts drawn with a band (data-bands). */
+  _drawBands(u) {
+    let drawn = 0;
+    const xs = u.data[0] || [];
+    if (this.bandsShown && xs.length) {
+      const { ctx } = u;
+      const { left, top, width, height } = u.bbox;
+      ctx.save();
+      ctx.beginPath(); ctx.rect(left, top, width, height); ctx.clip();
+      ctx.globalAlpha = BAND_ALPHA;
+      const half = 1.5 * devicePixelRatio;
+      for (const { color, lo, hi } of this.cfBands) {
+        const runs = intervalRuns(lo, hi);
+        if (!runs.length) continue;
+        ctx.fillStyle = color;
+        for (const [a, b] of runs) {
+          const x = (i) => u.valToPos(xs[i], "x", true);
+          const y = (v) => u.valToPos(v, "y", true);
+          ctx.beginPath();
+          if (a === b) {
+            ctx.rect(x(a) - half, y(hi[a]), 2 * half, Math.max(1, y(lo[a]) - y(hi[a])));
+          } else {
+            for (let i = a; i <= b; i++) (i === a ? ctx.moveTo : ctx.lineTo).call(ctx, x(i), y(hi[i]));
+            for (let i = b; i >= a; i--) ctx.lineTo(x(i), y(lo[i]));
+            ctx.closePath();
+          }
+          ctx.fill();
+        }
+        drawn += 1;
+      }
+      ctx.restore();
+    }
+    this.cfBandsDrawn = drawn;
+    const text = String(drawn);
+    if (this.cfEl.dataset.bands !== text) this.cfEl.dataset.bands = text;
+  }
+
   _drawContactMarks(u) {
     const { ctx } = u;
     ctx.save();
@@ -220,6 +292,8 @@ export class Charts {
     const data = [this.cfT, this.cfMax];
     const byIndex = [...this.cfById.values()].sort((a, b) => a.index - b.index);
     for (const e of byIndex) data.push(e.values);
+    // the bands' data with the lines' (drawn from u.data[0] in the same commit)
+    this.cfBands = byIndex.map((e) => ({ color: e.color, lo: e.lo.slice(), hi: e.hi.slice() }));
     this.cfPlot.setData(data.map((a) => a.slice()));
   }
 

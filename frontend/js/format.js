@@ -18,6 +18,17 @@ export function maxCfText(frame) {
   return newtons(frame.max_f_N ?? (frame.status === "ok" ? 0 : null));
 }
 
+/** The 90 % interval of the maximal CF beside its readout: "(90 %: 0.100–0.150 N)"; "interval
+ * unknown" for a force whose interval is null (or a frame recorded before the intervals);
+ * "" where the readout shows no force ("—", "no contact"). */
+export function maxCfIntervalText(frame) {
+  if (!frame || frame.max_f_N == null) return "";
+  if (frame.status === "ok" && !(frame.contacts && frame.contacts.length)) return "";
+  const lo = frame.max_f_lo_N, hi = frame.max_f_hi_N;
+  if (!Number.isFinite(lo) || !Number.isFinite(hi)) return "interval unknown";
+  return `(90 %: ${newtons(Math.min(lo, hi))}–${newtons(Math.max(lo, hi))} N)`;
+}
+
 /** A stress in MPa with two significant digits below 10 MPa (0.23, 4.6) and whole MPa above
  * (12, 480), so a small stress does not round to "0" (null: "—"). */
 export function megapascals(value) {

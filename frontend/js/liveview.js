@@ -2,8 +2,10 @@
 // origin), the vessel walls of the hello, the decimated centerline, every contact with a force
 // arrow (length ~ sqrt of the force, colour on the shared force scale 0 .. CF limit of
 // colors.js, as in the wall map) labelled with its id and value in N, the tip; the maximal CF
-// stands out. The legend states the colour scale and the arrows' length scale, in N, and the
-// frame of the arrows (the image's: x right, y down). Newest data wins: messages only
+// stands out. Along each arrow's shaft a whisker spans the lengths of its 90 % interval
+// (f_lo_N .. f_hi_N, the same length scale); an unknown interval (or a frame recorded before
+// the intervals) has none. The legend states the colour scale, the arrows' length scale, in
+// N, the whisker, and the frame of the arrows (the image's: x right, y down). Newest data wins: messages only
 // replace state, render() draws on requestAnimationFrame when something changed.
 
 import { OVER_LIMIT, forceColor, forceScaleMax, scaleGradient } from "./colors.js";
@@ -18,6 +20,14 @@ const ARROW_LIMIT_PX = 90;   // the arrow of a force at the CF limit
 export function arrowLengthPx(fN, limitN) {
   const t = Math.min(Math.max((fN ?? 0) / forceScaleMax(limitN), 0), 2);
   return ARROW_MIN_PX + (ARROW_LIMIT_PX - ARROW_MIN_PX) * Math.sqrt(t);
+}
+
+/** The whisker of a force's 90 % interval along its arrow: [from, to] in CSS px from the
+ * arrow's tip (the contact), the arrow lengths of fLo and fHi (arrowLengthPx); null when
+ * either bound is unknown (null, undefined, NaN): then no whisker is drawn. */
+export function whiskerSpanPx(fLo, fHi, limitN) {
+  if (!Number.isFinite(fLo) || !Number.isFinite(fHi)) return null;
+  return [arrowLengthPx(Math.min(fLo, fHi), limitN), arrowLengthPx(Math.max(fLo, fHi), limitN)];
 }
 
 export class LiveView {
@@ -151,6 +161,7 @@ export class LiveView {
     let maxC = null;
     for (const c of contacts) if (c.f_N != null && (!maxC || c.f_N > maxC.f_N)) maxC = c;
     const limit = this.limit;
+    let whiskers = 0;
     let tipArrow = null;   // the unit direction of the arrow at the contact on the tip, if any
     let tipArrowD = Infinity;
     // the maximal one last, on top
@@ -176,13 +187,37 @@ export class LiveView {
         ctx.lineWidth = 3; ctx.strokeStyle = "#ffffff"; ctx.stroke();
       }
       this._arrow(bx, by, sx, sy, color, isMax ? 6 : 3.5);
+      const span = c.f_N != null ? whiskerSpanPx(c.f_lo_N, c.f_hi_N, limit) : null;
+      if (span) { this._whisker(sx, sy, ux, uy, span, isMax ? 7 : 5); whiskers += 1; }
       ctx.beginPath(); ctx.arc(sx, sy, isMax ? 5 : 4, 0, 2 * Math.PI);
       ctx.fillStyle = color; ctx.fill(); ctx.lineWidth = 1.5; ctx.strokeStyle = "#000"; ctx.stroke();
       const text = `#${c.id} ${newtons(f)} N${isMax ? "  MAX" : ""}`;
-      const lx = bx + (bx < sx ? -8 : 8), ly = by + (by < sy ? -6 : 14);
+      // the label at the arrow's tail, or beyond the whisker when it reaches further
+      const reach = span ? Math.max(len, span[1] + 2) : len;
+      const ex = sx - ux * reach, ey = sy - uy * reach;
+      const lx = ex + (bx < sx ? -8 : 8), ly = ey + (by < sy ? -6 : 14);
       this._label(lx, ly, text, isMax ? "#ffffff" : color, isMax ? 17 : 13, isMax, bx < sx ? "right" : "left");
     }
     if (tip) this._tipLabel(tip, tipArrow);
+    const count = String(whiskers);   // for the browser tests: whiskers in the last drawing
+    if (this.canvas.dataset.whiskers !== count) this.canvas.dataset.whiskers = count;
+  }
+
+  /** A whisker along the arrow ending at (sx, sy) from direction -u: a thin bar from `from`
+   * to `to` px back from the tip, capped at both ends (half-length `cap` px), white on a dark
+   * halo so it reads over the shaft, beyond the tail and on the camera image. */
+  _whisker(sx, sy, ux, uy, [from, to], cap) {
+    const { ctx } = this;
+    const px = -uy, py = ux;   // across the shaft
+    const ax = sx - ux * from, ay = sy - uy * from, bx = sx - ux * to, by = sy - uy * to;
+    ctx.lineCap = "butt";
+    for (const [stroke, w] of [["rgba(0,0,0,0.85)", 4], ["#ffffff", 1.8]]) {
+      ctx.beginPath();
+      ctx.moveTo(ax, ay); ctx.lineTo(bx, by);
+      ctx.moveTo(ax + px * cap, ay + py * cap); ctx.lineTo(ax - px * cap, ay - py * cap);
+      ctx.moveTo(bx + px * cap, by + py * cap); ctx.lineTo(bx - px * cap, by - py * cap);
+      ctx.strokeStyle = stroke; ctx.lineWidth = w; ctx.stroke();
+    }
   }
 
   /** "tip" beside the tip, drawn last; when a contact's arrow ends at the tip, on the far side
@@ -238,7 +273,7 @@ export class LiveView {
     const lim = this.limit;
     const limText = lim != null ? newtons(lim) : "?";
     const lw = 196, ox = 8, lx = W - lw - 16 - ox, ly = 10;
-    const boxW = lw + 2 * ox + 4, boxH = 118;
+    const boxW = lw + 2 * ox + 4, boxH = 150;
     ctx.fillStyle = "rgba(0,0,0,0.68)"; ctx.fillRect(lx - ox, ly - 4, boxW, boxH);
     ctx.textAlign = "left"; ctx.textBaseline = "alphabetic";
     ctx.fillStyle = "#e6edf3"; ctx.font = "700 12px system-ui, sans-serif";
@@ -264,7 +299,13 @@ export class LiveView {
     });
     ctx.fillStyle = "#cfd8e3"; ctx.font = "600 11px system-ui, sans-serif";
     ctx.fillText("length ∝ √F · wall force on wire", lx, ay + 36);
-    ctx.fillText("image frame: x →, y ↓", lx, ay + 50);
+    // the whisker: a sample one, then what it means and what its absence means
+    const wy = ay + 52;
+    this._whisker(lx + 22, wy, 1, 0, [0, 20], 5);
+    ctx.fillStyle = "#cfd8e3"; ctx.font = "600 11px system-ui, sans-serif"; ctx.textAlign = "left";
+    ctx.fillText("whisker: 90 % interval", lx + 30, wy + 4);
+    ctx.fillText("no whisker: interval unknown", lx, wy + 18);
+    ctx.fillText("image frame: x →, y ↓", lx, wy + 32);
   }
 
   _drawHud(frame) {

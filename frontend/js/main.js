@@ -4,7 +4,7 @@
 import { Alarms } from "./alarms.js";
 import { Api } from "./api.js";
 import { Charts } from "./charts.js";
-import { fixed, maxCfText, megapascals, newtons, setText } from "./format.js";
+import { fixed, maxCfIntervalText, maxCfText, megapascals, newtons, setText } from "./format.js";
 import { JogPad } from "./jogpad.js";
 import { LiveView } from "./liveview.js";
 import { RobotPanel } from "./robot.js";
@@ -84,6 +84,10 @@ class Readout {
     const noContact = cfText === "no contact";
     setText($("max-cf-value"), cfText);
     $("max-cf").classList.toggle("no-contact", noContact);
+    // how sure: the 90 % interval beside it ("interval unknown" when null, nothing without a force)
+    const interval = maxCfIntervalText(f);
+    setText($("max-cf-interval"), interval);
+    $("max-cf-interval").classList.toggle("unknown", interval === "interval unknown");
     setText($("cf-limit"), this.limit != null ? `${newtons(this.limit)} N` : "—");
     setText($("n-contacts"), f ? (f.status === "ok" ? String(f.contacts.length) : f.status.replace("_", " ")) : "—");
     setText($("ft-f"), this.ft ? `${newtons(this.ft.f_N)} N` : "—");
@@ -143,6 +147,7 @@ function start(token) {
   const charts = new Charts({ cf: $("cf-chart"), resultant: $("resultant-chart"), stress: $("stress-chart"), stressNote: $("stress-note") });
   const alarms = new Alarms({ alarmEl: $("alarm"), bannerEl: $("connection-banner"), muteBtn: $("mute"), readoutEl: $("readout") });
   const readout = new Readout(null);
+  stats.charts = charts;   // the browser tests hide the CF chart's bands to compare its pixels
   jog = new JogPad(api, {
     panel: $("jog-panel"),
     buttons: { insert: $("jog-insert"), retract: $("jog-retract"), cw: $("jog-rotate-cw"), ccw: $("jog-rotate-ccw") },

@@ -1,14 +1,15 @@
 // Trial replay: a stopped (or interrupted) trial played back from what the service recorded:
 // the frame messages the live view drew (walls, centerline, contacts with arrows), the camera
-// images kept at the live view's rate, the maximal CF over time with a cursor, and the trial's
-// wall force map. Scrub with the slider or play at 0.25-4x; the same LiveView and WallMap as
+// images kept at the live view's rate, the maximal CF over time with a cursor (and the band of
+// its 90 % interval where the frames carry one), and the trial's wall force map. Scrub with the slider or play at 0.25-4x; the same LiveView and WallMap as
 // the live page draw it, so the replay shows exactly what was seen.
 //
 // The frames come a page at a time (GET .../replay?offset=&limit=, the header with the first
 // page): the first page is shown at once, scrubbing and playing work on what has come, the
 // chart fills and a progress bar shows how much of the trial is there.
 
-import { fixed, newtons, setText } from "./format.js";
+import { fixed, maxCfIntervalText, newtons, setText } from "./format.js";
+import { intervalRuns } from "./charts.js";
 import { LiveView } from "./liveview.js";
 import { autoSize } from "./view2d.js";
 import { WallMap } from "./wallmap.js";
@@ -84,7 +85,7 @@ export class Replay {
     this.data = null; this.times = []; this.imageFrames = [];
     this.total = 0;           // the trial's frames (frames_total); data.frames holds those loaded
     this.complete = false;    // every page has come
-    this.maxF = 0;            // the largest max_f_N loaded (the chart's scale)
+    this.maxF = 0;            // the largest max_f_N (or max_f_hi_N) loaded (the chart's scale)
     this.loadId = 0;          // the newest open(): an older one's pages are dropped
     this.index = 0; this.playing = false; this.speed = 1; this.lastTick = null; this.playT = 0;
     this.images = new Map();   // image id -> message (fetched once)
@@ -176,7 +177,9 @@ export class Replay {
     for (const f of frames) {
       this.data.frames.push(f);
       this.times.push(f.t_s);
-      if (f.max_f_N != null && f.max_f_N > this.maxF) this.maxF = f.max_f_N;
+      // the chart's scale holds the line and its interval band
+      const peak = Math.max(f.max_f_N ?? 0, f.max_f_hi_N ?? 0);
+      if (peak > this.maxF) this.maxF = peak;
     }
     const loaded = this.data.frames.length;
     this.total = Math.max(total, loaded);
@@ -230,7 +233,7 @@ export class Replay {
     const frame = this.data.frames[this.index];
     const t0 = this.times[0];
     const cf = frame.status === "ok" && !frame.contacts?.length ? "no contact"
-      : frame.max_f_N != null ? `max CF ${newtons(frame.max_f_N)} N` : frame.status.replace("_", " ");
+      : frame.max_f_N != null ? `max CF ${newtons(frame.max_f_N)} N ${maxCfIntervalText(frame)}` : frame.status.replace("_", " ");
     const loading = this.data.frames.length < this.total ? " loaded so far" : "";
     setText(this.els.time, `t ${fixed(frame.t_s - t0, 2)} s of ${fixed(this.times[this.times.length - 1] - t0, 2)} s${loading} · frame ${frame.frame} · ${cf}`);
   }
@@ -320,12 +323,28 @@ export class Replay {
     ctx.strokeRect(L, T, W - L - R, H - T - B);
     ctx.fillStyle = "#9aa7b8"; ctx.font = "11px system-ui, sans-serif";
     ctx.textAlign = "right"; ctx.fillText(`${newtons(top)} N`, L - 4, T + 9); ctx.fillText("0", L - 4, H - B);
-    ctx.textAlign = "left"; ctx.fillText(`max CF (N) · trial time (s): 0 – ${fixed(t1 - t0, 1)}`, L + 4, H - 6);
+    ctx.textAlign = "left"; ctx.fillText(`max CF (N), band: 90 % interval · trial time (s): 0 – ${fixed(t1 - t0, 1)}`, L + 4, H - 6);
     if (limit != null) {
       ctx.strokeStyle = "rgba(255,59,59,0.7)"; ctx.setLineDash([4, 4]);
       ctx.beginPath(); ctx.moveTo(L, y(limit)); ctx.lineTo(W - R, y(limit)); ctx.stroke();
       ctx.setLineDash([]);
     }
+    // the 90 % interval of the maximal CF: a band, a gap where unknown (and in frames recorded
+    // before the intervals, which have no max_f_lo_N)
+    const lo = frames.map((f) => f.max_f_lo_N ?? null), hi = frames.map((f) => f.max_f_hi_N ?? null);
+    const runs = intervalRuns(lo, hi);
+    ctx.fillStyle = "rgba(255, 209, 102, 0.25)";
+    for (const [a, b] of runs) {
+      ctx.beginPath();
+      if (a === b) ctx.rect(x(frames[a].t_s) - 1.5, y(hi[a]), 3, Math.max(1, y(lo[a]) - y(hi[a])));
+      else {
+        for (let i = a; i <= b; i++) ctx.lineTo(x(frames[i].t_s), y(hi[i]));
+        for (let i = b; i >= a; i--) ctx.lineTo(x(frames[i].t_s), y(lo[i]));
+        ctx.closePath();
+      }
+      ctx.fill();
+    }
+    this.els.chart.dataset.bands = String(runs.length);
     ctx.strokeStyle = "#ffd166"; ctx.lineWidth = 1.5; ctx.beginPath();
     let pen = false;
     for (const f of frames) {
