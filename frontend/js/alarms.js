@@ -1,6 +1,8 @@
 // Alarms: a CF over the limit turns the `alarm` element on (red, flashing, saying which contact,
-// how much and since when) and beeps through WebAudio (mutable); a lost connection or a device
-// fault shows the connection banner, saying what and since when.
+// how much and since when) and beeps through WebAudio (mutable); a CF that only may exceed it
+// (the upper bound of a contact's 90 % interval is over the limit: the cf_limit alarm's
+// "amber" level) turns it on amber, steady and silent; a lost connection or a device fault
+// shows the connection banner, saying what and since when.
 
 import { clock, elapsed, newtons } from "./format.js";
 
@@ -65,6 +67,7 @@ export class Alarms {
     this.conn = null;          // LiveSocket status
     this.loopDown = null;      // message when the service's loop reports not running
     this.cfSince = null;
+    this.cfLevel = null;       // "red" | "amber" while the CF alarm element is on
     this.dirty = true;
     muteBtn.addEventListener("click", () => this.setMuted(!this.beeper.muted));
     try { this.setMuted(localStorage.getItem("lumenforce.muted") === "1"); } catch { this.setMuted(false); }
@@ -98,32 +101,52 @@ export class Alarms {
     this.dirty = true;
   }
 
-  /** Whether a CF over the limit is active now, and a text saying what. */
+  /** The contact of the fresh frame whose 90 % upper bound passes the limit the most, or null. */
+  _mayExceed(f) {
+    if (this.limit == null) return null;
+    return (f.contacts || []).reduce((a, c) => (c.f_hi_N != null && c.f_hi_N > this.limit && (!a || c.f_hi_N > a.f_hi_N) ? c : a), null);
+  }
+
+  /** The CF alarm now: null, or {level: "red" (over the limit) | "amber" (may exceed it), text}. */
   _cf() {
     const f = this.frame;
-    const fresh = f && this.conn && this.conn.connected && performance.now() - f._arrived < FRAME_FRESH_MS;
-    const fromFrame = fresh && f.over_limit;
+    const connected = this.conn && this.conn.connected;
+    const fresh = f && connected && performance.now() - f._arrived < FRAME_FRESH_MS;
     const msg = this.alarms.get("cf_limit:");
-    const fromAlarm = msg && msg.active && this.conn && this.conn.connected;
-    if (!fromFrame && !fromAlarm) { this.cfSince = null; return null; }
-    if (!this.cfSince) this.cfSince = msg && msg.active && msg.since_unix_s ? new Date(msg.since_unix_s * 1000) : new Date();
-    let what = msg && msg.active ? msg.message : "";
-    if (fresh && f.max_f_N != null) {
+    const active = msg && msg.active && connected;
+    const amberAlarm = active && msg.level === "amber";
+    const red = (fresh && f.over_limit) || (active && !amberAlarm);
+    const upper = fresh && !f.over_limit ? this._mayExceed(f) : null;
+    const level = red ? "red" : upper || amberAlarm ? "amber" : null;
+    if (!level) { this.cfSince = null; this.cfLevel = null; return null; }
+    if (!this.cfSince || this.cfLevel !== level) {
+      const sameLevel = active && (msg.level || "red") === level;
+      this.cfSince = sameLevel && msg.since_unix_s ? new Date(msg.since_unix_s * 1000) : new Date();
+      this.cfLevel = level;
+    }
+    let what = active && (msg.level || "red") === level ? msg.message : "";
+    if (level === "red" && fresh && f.max_f_N != null) {
       const top = (f.contacts || []).reduce((a, c) => (c.f_N != null && (!a || c.f_N > a.f_N) ? c : a), null);
       what = `CONTACT FORCE ${newtons(f.max_f_N)} N OVER THE ${newtons(this.limit)} N LIMIT${top ? ` at contact #${top.id}` : ""}`;
+    } else if (level === "amber" && upper) {
+      what = `CF MAY EXCEED THE ${newtons(this.limit)} N LIMIT: ${newtons(upper.f_N)} N, UP TO ${newtons(upper.f_hi_N)} N (90 %) at contact #${upper.id}`;
     }
-    return `⚠ ${what || "CONTACT FORCE OVER THE LIMIT"} — since ${clock(this.cfSince)}`;
+    const fallback = level === "red" ? "CONTACT FORCE OVER THE LIMIT" : "CONTACT FORCE MAY EXCEED THE LIMIT";
+    return { level, text: `⚠ ${what || fallback} — since ${clock(this.cfSince)}` };
   }
 
   render() {
     if (!this.dirty) return;
     this.dirty = false;
-    const cf = this._cf();
+    const alarm = this._cf();
+    const cf = alarm ? alarm.text : null;
     this.alarmEl.hidden = !cf;
     if (cf && this.alarmEl.textContent !== cf) this.alarmEl.textContent = cf;
     if (!cf && this.alarmEl.textContent) this.alarmEl.textContent = "";
-    this.readoutEl.classList.toggle("over", Boolean(cf));
-    this.beeper.set(Boolean(cf));
+    this.alarmEl.classList.toggle("amber", Boolean(alarm && alarm.level === "amber"));
+    const red = Boolean(alarm && alarm.level === "red");
+    this.readoutEl.classList.toggle("over", red);
+    this.beeper.set(red);   // the amber level is shown, not sounded
 
     const lines = [];
     let down = false;

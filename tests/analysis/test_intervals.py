@@ -5,6 +5,7 @@ synthetic scene."""
 from __future__ import annotations
 
 import math
+
 import numpy as np
 import pytest
 
@@ -39,7 +40,7 @@ def _analyse(scene, noise_sigma: float, ei_tolerance: float, seed: int = 0):
 def _matched(scene, result) -> list[tuple[float, dict]]:
     """(true |F|, the estimated contact nearest it) per true contact."""
     out = []
-    for s, x, y, fx, fy in scene.truth:
+    for _s, x, y, fx, fy in scene.truth:
         best = min(result.contacts, key=lambda c: math.hypot(c["x_mm"] - x, c["y_mm"] - y))
         assert math.hypot(best["x_mm"] - x, best["y_mm"] - y) < 3.0
         out.append((math.hypot(fx, fy), best))

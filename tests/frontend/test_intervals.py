@@ -72,7 +72,8 @@ def test_the_interval_text_of_a_frame(dashboard):
     page = dashboard("viewer").page
     got = module(page, "/js/format.js", """[
       m.maxCfIntervalText(null),
-      m.maxCfIntervalText({status: 'ok', contacts: [], max_f_N: 0, max_f_lo_N: null, max_f_hi_N: null}),
+      m.maxCfIntervalText({status: 'ok', contacts: [], max_f_N: 0, max_f_lo_N: null,
+                           max_f_hi_N: null}),
       m.maxCfIntervalText({status: 'ok', contacts: [{id: 1, f_N: 0.123}], max_f_N: 0.123,
                            max_f_lo_N: 0.1, max_f_hi_N: 0.15}),
       m.maxCfIntervalText({status: 'ok', contacts: [{id: 1, f_N: 0.123}], max_f_N: 0.123,
@@ -98,7 +99,8 @@ def test_the_cf_chart_draws_a_band_of_the_interval_around_each_contact(
     diff = page.evaluate("""async () => {
       const charts = window.lumenforce.charts;
       const canvas = document.querySelector('[data-testid=cf-chart] canvas');
-      const grab = () => canvas.getContext('2d').getImageData(0, 0, canvas.width, canvas.height).data;
+      const grab = () => canvas.getContext('2d')
+        .getImageData(0, 0, canvas.width, canvas.height).data;
       const tick = async () => { await Promise.resolve(); await Promise.resolve(); };
       const withBands = grab();
       charts.setBandsShown(false); await tick();
@@ -107,7 +109,8 @@ def test_the_cf_chart_draws_a_band_of_the_interval_around_each_contact(
       let changed = 0;
       for (let i = 0; i < withBands.length; i += 4) {
         if (withBands[i] !== without[i] || withBands[i + 1] !== without[i + 1]
-            || withBands[i + 2] !== without[i + 2] || withBands[i + 3] !== without[i + 3]) changed++;
+            || withBands[i + 2] !== without[i + 2]
+            || withBands[i + 3] !== without[i + 3]) changed++;
       }
       return {changed, bandsHidden, bandsShown: charts.cfBandsDrawn};
     }""")
@@ -158,7 +161,8 @@ def test_the_live_view_draws_a_whisker_per_known_interval(dashboard, service: Se
       const view = new m.LiveView(canvas);
       view.setConnected(true); view.setLimit(5);
       const contact = {id: 1, x_mm: 50, y_mm: 40, fx_N: 0.3, fy_N: -0.2, f_N: 0.36, s_mm: 100};
-      const base = {type: 'frame', frame: 7, t_s: 1.0, status: 'ok', centerline_mm: [[0, 0], [50, 40]],
+      const base = {type: 'frame', frame: 7, t_s: 1.0, status: 'ok',
+                    centerline_mm: [[0, 0], [50, 40]],
                     tip_mm: [50, 40], max_f_N: 0.36, stress_MPa: []};
       const out = {};
       view.setFrame({...base, contacts: [contact]}); view.render();

@@ -128,14 +128,21 @@ class SimulationConfig(_Section):
     seed: int = 0
 
 
+StopOn = Literal["estimate", "upper"]
+STOP_ON: tuple[str, ...] = ("estimate", "upper")
+
+
 class SafetyConfig(_Section):
     """cf_limit_N: the contact-force alarm threshold; stop_on_limit: above it, insertion stops
-    and only retraction is accepted until the force falls below the limit. monitor_timeout_s:
-    with no analysed frame published for this long the robot is stopped and insertion refused
-    until frames flow again (the forces are not being watched)."""
+    and only retraction is accepted until the force falls below the limit. stop_on: what must
+    pass the limit for that, "estimate" (a contact's estimated CF: the red alarm) or "upper"
+    (the upper bound of a contact's 90 % interval: the amber "may exceed" alarm already).
+    monitor_timeout_s: with no analysed frame published for this long the robot is stopped and
+    insertion refused until frames flow again (the forces are not being watched)."""
 
     cf_limit_N: Annotated[float, Within(limits.CF_LIMIT_N)] = 0.3
     stop_on_limit: bool = True
+    stop_on: StopOn = "estimate"
     monitor_timeout_s: Annotated[float, Within(limits.MONITOR_TIMEOUT_S)] = 0.5
 
 

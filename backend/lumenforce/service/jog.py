@@ -5,8 +5,11 @@ A jog runs only while it is renewed: `deadman_s` (0.3 s) after the last `jog()` 
 thread stops the robot. An emergency stop latches until `reset()`. With `stop_on_limit`, a
 frame whose maximal contact force exceeds `cf_limit_N` blocks positive insertion (a running
 insertion is stopped, rotation kept) until a frame's force falls below the limit; retraction
-and rotation stay accepted. `set_monitor_block(reason)` (the monitoring watchdog: no analysed
-frame for too long) stops the robot and blocks insertion until it is lifted.
+and rotation stay accepted. With `stop_on="upper"` the block acts already when the upper bound
+of a contact's 90 % interval (f_hi_N) passes the limit (the amber "may exceed" alarm), and
+lasts until it falls below; an unknown bound (NaN) never blocks. `set_monitor_block(reason)`
+(the monitoring watchdog: no analysed frame for too long) stops the robot and blocks
+insertion until it is lifted.
 
 `estop()` and `stop()` take no lock and wait for nothing but the robot's own (non-blocking)
 command: a jog that is being applied meanwhile notices them after its command and undoes it.
@@ -23,6 +26,8 @@ from dataclasses import dataclass
 from lumenforce.clock import SYSTEM_CLOCK, Clock
 from lumenforce.devices.protocols import Robot, RobotLimits, VelocityCommand
 from lumenforce.errors import FieldError, LumenForceError
+
+from .config import STOP_ON
 
 ESTOP_MESSAGE = "emergency stop from the operator"
 
@@ -43,7 +48,9 @@ class JogStateError(JogError, RuntimeError):
 class JogState:
     """What the jog pad shows: whether a jog is live, the latched estop, the CF restraint,
     the last commanded velocities (mm/s, deg/s), the last frame's maximal CF (N) and a
-    message saying why motion is restricted (empty when it is not)."""
+    message saying why motion is restricted (empty when it is not); stop_on: what must pass
+    the limit to block insertion ("estimate" or "upper"), last_cf_hi_N: the last frame's
+    largest known upper bound of a contact's CF (N)."""
 
     jog_active: bool
     estop: bool
@@ -54,6 +61,8 @@ class JogState:
     cf_limit_N: float
     stop_on_limit: bool
     message: str
+    stop_on: str = "estimate"
+    last_cf_hi_N: float | None = None
 
 
 class JogController:
@@ -61,7 +70,7 @@ class JogController:
 
     def __init__(self, robot: Robot, limits: RobotLimits, cf_limit_N: float,
                  stop_on_limit: bool, deadman_s: float = 0.3,
-                 clock: Clock = SYSTEM_CLOCK) -> None:
+                 clock: Clock = SYSTEM_CLOCK, stop_on: str = "estimate") -> None:
         if not (math.isfinite(deadman_s) and deadman_s > 0.0):
             raise JogValueError("deadman_s", f"must be > 0, got {deadman_s}")
         self._robot = robot
@@ -78,9 +87,11 @@ class JogController:
         self._blocked = False
         self._monitor_block: str | None = None  # why the monitoring watchdog blocks insertion
         self._last_cf: float | None = None
+        self._last_cf_hi: float | None = None  # the last frame's largest finite f_hi_N
         self._cf_limit = 0.0
         self._stop_on_limit = True
-        self.set_safety(cf_limit_N, stop_on_limit)
+        self._stop_on = "estimate"
+        self.set_safety(cf_limit_N, stop_on_limit, stop_on)
         self.lapses = 0  # deadman expiries (for health and tests)
         self._thread = threading.Thread(target=self._watch, name="jog-deadman", daemon=True)
         self._thread.start()
@@ -164,42 +175,62 @@ class JogController:
             self.stop()
         self._monitor_block = reason
 
-    def on_cf(self, max_f_N: float, over_limit: bool = False) -> None:
-        """One analysed frame's maximal contact force (N). A finite force above the limit
-        blocks insertion (stopping a running one) when stop_on_limit is set; a finite force
-        at or below it releases the block. NaN (no wire, no solution) changes nothing.
-        `over_limit` is the loop's verdict; the controller compares against its own limit so
-        that a safety change applies at once."""
+    def on_cf(self, max_f_N: float, over_limit: bool = False,
+              max_f_hi_N: float = math.nan) -> None:
+        """One analysed frame's maximal contact force (N) and the largest upper bound of its
+        contacts' 90 % intervals (N, NaN: none known). A finite force above the limit (with
+        stop_on="upper" also a finite bound above it) blocks insertion (stopping a running
+        one) when stop_on_limit is set; a frame within it releases the block. A NaN force
+        (no wire, no solution) changes nothing. `over_limit` is the loop's verdict; the
+        controller compares against its own limit so that a safety change applies at once."""
         force = float(max_f_N)
         if not math.isfinite(force):
             return
+        upper = float(max_f_hi_N)
         with self._lock:
             self._last_cf = force
-            over = force > self._cf_limit
+            self._last_cf_hi = upper if math.isfinite(upper) else None
             was = self._blocked
-            self._blocked = over and self._stop_on_limit
+            self._blocked = self._over() and self._stop_on_limit
             if self._blocked and not was and self._command[0] > 0.0 and not self._estop:
                 command = self._robot.command_velocity(0.0, self._command[1])
                 self._command = (command.insertion_mm_s, command.rotation_deg_s)
 
-    def set_safety(self, cf_limit_N: float, stop_on_limit: bool) -> None:
-        """Change the CF limit (N) and whether it stops insertion."""
+    def _over(self) -> bool:
+        """Whether the last frame's force (or with stop_on="upper" its known upper bound)
+        is over the limit (False before any frame)."""
+        if self._last_cf is None:
+            return False
+        if self._last_cf > self._cf_limit:
+            return True
+        return (self._stop_on == "upper" and self._last_cf_hi is not None
+                and self._last_cf_hi > self._cf_limit)
+
+    def set_safety(self, cf_limit_N: float, stop_on_limit: bool,
+                   stop_on: str | None = None) -> None:
+        """Change the CF limit (N), whether it stops insertion and on what ("estimate":
+        the estimated CF, "upper": the upper bound of its 90 % interval; None: unchanged)."""
         if not (math.isfinite(cf_limit_N) and cf_limit_N > 0.0):
             raise JogValueError("cf_limit_N", f"must be > 0, got {cf_limit_N}")
+        if stop_on is not None and stop_on not in STOP_ON:
+            raise JogValueError("stop_on", f"must be one of {', '.join(STOP_ON)}, "
+                                f"got {stop_on!r}")
         with self._lock:
             self._cf_limit = float(cf_limit_N)
             self._stop_on_limit = bool(stop_on_limit)
-            if not stop_on_limit:
-                self._blocked = False
-            elif self._last_cf is not None:
-                self._blocked = self._last_cf > self._cf_limit
+            if stop_on is not None:
+                self._stop_on = stop_on
+            self._blocked = self._stop_on_limit and self._over()
 
     def _blocked_message(self) -> str:
         if self._monitor_block:
             return f"insertion blocked: {self._monitor_block}"
         cf = self._last_cf if self._last_cf is not None else math.nan
-        return (f"insertion blocked: contact force {cf:.3f} N is over the limit "
-                f"{self._cf_limit:g} N")
+        if cf > self._cf_limit or self._last_cf_hi is None:
+            return (f"insertion blocked: contact force {cf:.3f} N is over the limit "
+                    f"{self._cf_limit:g} N")
+        return (f"insertion blocked: contact force may exceed the limit {self._cf_limit:g} N "
+                f"({cf:.3f} N, up to {self._last_cf_hi:.3f} N (90 %))")
 
     def state(self) -> JogState:
         """What the jog pad shows (no lock: a snapshot of plain attributes)."""
@@ -213,7 +244,7 @@ class JogController:
         return JogState(self._deadline is not None, self._estop,
                         self._blocked or self._monitor_block is not None, command[0],
                         command[1], self._last_cf, self._cf_limit, self._stop_on_limit,
-                        message)
+                        message, self._stop_on, self._last_cf_hi)
 
     def check_deadman(self) -> float | None:
         """Stop the robot if the deadman has lapsed (what the watchdog thread runs); the

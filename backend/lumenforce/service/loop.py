@@ -2,7 +2,9 @@
 
 Two threads. The frame worker takes the newest frame from the camera (stale ones are dropped
 by the camera's newest-wins grab), analyses it with the robot's present rotation, publishes
-the "frame" message, checks the CF limit (alarm message + `on_cf` callback), credits the
+the "frame" message, checks the CF limit (the cf_limit alarm, red when a contact's estimate
+exceeds it, amber "may exceed" when only the upper bound of a contact's 90 % interval does;
+the `on_cf` / `on_cf_interval` callbacks), credits the
 contacts to the wall force map and hands the rows to the recorder while a trial records. The
 device worker reads the F/T sensor at its rate ("ft" messages, every sample recorded), the
 robot at robot_rate_hz ("robot"), and sends the downscaled JPEG, the CF map and the health at
@@ -82,12 +84,34 @@ def _percentile(values: Sequence[float], q: float) -> float | None:
 
 
 class _Alarm:
-    """One alarm's state: active since when, and its last message."""
+    """One alarm's state: active since when (at its present level), its last message and
+    level (the cf_limit alarm's "red" or "amber"; None for the others)."""
 
     def __init__(self) -> None:
         self.active = False
         self.since_unix_s: float | None = None
         self.message = ""
+        self.level: str | None = None
+
+
+def may_exceed(contacts: Sequence[dict[str, Any]], cf_limit_N: float
+               ) -> dict[str, Any] | None:
+    """The contact whose upper bound of its 90 % CF interval (f_hi_N) passes cf_limit_N
+    the most (None when none does; an unknown bound, NaN, never does)."""
+    top: dict[str, Any] | None = None
+    for contact in contacts:
+        hi = contact.get("f_hi_N")
+        if (isinstance(hi, float | int) and math.isfinite(hi) and hi > cf_limit_N
+                and (top is None or hi > top["f_hi_N"])):
+            top = contact
+    return top
+
+
+def max_upper(contacts: Sequence[dict[str, Any]]) -> float:
+    """The largest known upper bound f_hi_N of the contacts (NaN when none is known)."""
+    known = [float(c["f_hi_N"]) for c in contacts
+             if isinstance(c.get("f_hi_N"), float | int) and math.isfinite(c["f_hi_N"])]
+    return max(known, default=math.nan)
 
 
 KEEP_UP_FRACTION = 0.9  # analysing fewer than this share of the camera's frames: falling behind
@@ -119,6 +143,8 @@ class LiveLoop:
     given, win); live: [live] settings (JPEG, decimation, CF map); cf_limit_N: the CF alarm
     threshold (N, default 0.3);
     on_cf(max_f_N, over_limit): called for every analysed frame with a force estimate;
+    on_cf_interval(max_f_N, over_limit, max_f_hi_N): as on_cf, with the largest known upper
+    bound of the contacts' 90 % intervals (NaN: none known), for the jog's stop_on="upper";
     frame_unix_s(frame): when the frame was taken (default: the camera's captured_unix_s);
     robot_flags() -> {"jog_active", "estop", "insert_blocked"} for the robot messages;
     wall_mm: the wall polylines of the CF map (default: the analyzer's vessel boundary);
@@ -135,6 +161,7 @@ class LiveLoop:
                  ft_sensor: ForceSensor | None = None, *, config: RigConfig | None = None,
                  live: LiveConfig | None = None, cf_limit_N: float | None = None,
                  on_cf: Callable[[float, bool], None] | None = None,
+                 on_cf_interval: Callable[[float, bool, float], None] | None = None,
                  frame_unix_s: Callable[[Frame], float] | None = None,
                  robot_flags: Callable[[], dict[str, Any]] | None = None,
                  wall_mm: Sequence[np.ndarray] | None = None,
@@ -157,6 +184,7 @@ class LiveLoop:
             cf_limit_N = config.safety.cf_limit_N if config is not None else 0.3
         self.cf_limit_N = float(cf_limit_N)
         self.on_cf = on_cf
+        self.on_cf_interval = on_cf_interval
         self.frame_unix_s = frame_unix_s
         self.robot_flags_fn = robot_flags
         self.on_device_error = on_device_error
@@ -271,16 +299,25 @@ class LiveLoop:
         self.errors[where] = self.errors.get(where, 0) + 1
         self.last_error = f"{where}: {type(exc).__name__}: {exc}"
 
-    def _set_alarm(self, kind: str, device: str | None, active: bool, message: str) -> None:
-        """Publish an alarm on a change of state (or of message while active)."""
+    def _set_alarm(self, kind: str, device: str | None, active: bool, message: str,
+                   level: str | None = None, republish: bool = True) -> None:
+        """Publish an alarm on a change of state or level (or of message while active,
+        unless republish is False: then the new message is only kept, for alarms()); the
+        since time is when it became active at its present level."""
+        level = level if active else None
         with self._alarm_lock:
             alarm = self._alarms.setdefault((kind, device or ""), _Alarm())
-            if alarm.active == active and (not active or alarm.message == message):
-                return
-            alarm.active, alarm.message = active, message
-            alarm.since_unix_s = self._clock.time() if active else alarm.since_unix_s
+            if alarm.active == active and (not active or alarm.level == level):
+                if not active or alarm.message == message:
+                    return
+                if not republish:
+                    alarm.message = message
+                    return
+            if active and (not alarm.active or alarm.level != level):
+                alarm.since_unix_s = self._clock.time()
+            alarm.active, alarm.message, alarm.level = active, message, level
             since = alarm.since_unix_s
-        self.hub.publish(msg.alarm_message(kind, active, message, since, device))
+        self.hub.publish(msg.alarm_message(kind, active, message, since, device, level))
         if kind == "device" and device is not None and self.on_device_error is not None:
             try:
                 self.on_device_error(device, message if active else None)
@@ -291,7 +328,9 @@ class LiveLoop:
         """Every alarm's state."""
         with self._alarm_lock:
             return [{"kind": k, "device": d or None, "active": a.active, "message": a.message,
-                     "since_unix_s": a.since_unix_s} for (k, d), a in self._alarms.items()]
+                     "since_unix_s": a.since_unix_s,
+                     **({"level": a.level} if a.level is not None else {})}
+                    for (k, d), a in self._alarms.items()]
 
     def stats(self) -> dict[str, Any]:
         """Loop rate (frames/s over the window), camera rate (from frame times), dropped
@@ -446,12 +485,16 @@ class LiveLoop:
         self.latest_result = result
         self._record_stats(frame, latency_ms, result.seconds)
         if ok and math.isfinite(result.max_f_N):
-            self._set_alarm("cf_limit", None, over,
-                            f"contact force {'above' if over else 'within'} the limit "
-                            f"{self.cf_limit_N:g} N")
+            self._cf_alarm(result, over)
             if self.on_cf is not None:
                 try:
                     self.on_cf(float(result.max_f_N), over)
+                except Exception as exc:
+                    self._error("on_cf", exc)
+            if self.on_cf_interval is not None:
+                try:
+                    self.on_cf_interval(float(result.max_f_N), over,
+                                        max_upper(result.contacts))
                 except Exception as exc:
                     self._error("on_cf", exc)
         if ok and result.contacts:
@@ -468,6 +511,24 @@ class LiveLoop:
                                         msg.contact_rows(result))
             except Exception as exc:
                 self._error("recorder", exc)
+
+    def _cf_alarm(self, result: FrameResult, over: bool) -> None:
+        """The cf_limit alarm of a frame with a force estimate: red when the estimate is
+        over the limit, amber when only a contact's upper bound (f_hi_N) is, else off."""
+        limit = self.cf_limit_N
+        if over:
+            self._set_alarm("cf_limit", None, True,
+                            f"contact force above the limit {limit:g} N", "red")
+            return
+        top = may_exceed(result.contacts, limit)
+        if top is None:
+            self._set_alarm("cf_limit", None, False, f"contact force within the limit {limit:g} N")
+            return
+        # not republished while amber as the values move (the dashboard draws them from the
+        # frames; every cf_limit alarm message makes it ask for the jog state again)
+        self._set_alarm("cf_limit", None, True,
+                        msg.may_exceed_text(float(top["f_N"]), float(top["f_hi_N"]), limit,
+                                            top.get("contact_id")), "amber", republish=False)
 
     def _record_stats(self, frame: Frame, latency_ms: float, seconds: float) -> None:
         if self._last_index is not None and frame.index > self._last_index + 1:

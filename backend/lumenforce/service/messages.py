@@ -22,6 +22,7 @@ from ..devices.protocols import FTSample, RobotTelemetry
 from ..values import finite_or_none, plain
 
 ALARM_KINDS = ("cf_limit", "device", "connection", "monitor", "storage", "ft_tare")
+ALARM_LEVELS = ("red", "amber")  # of an active cf_limit alarm: over the limit, may exceed it
 
 
 def num(value: Any, digits: int = 6) -> float | None:
@@ -155,17 +156,34 @@ def robot_row(telemetry: RobotTelemetry) -> dict[str, Any]:
 
 
 def alarm_message(kind: str, active: bool, message: str, since_unix_s: float | None,
-                  device: str | None = None) -> dict[str, Any]:
+                  device: str | None = None, level: str | None = None) -> dict[str, Any]:
     """An "alarm" message; kind cf_limit, device (which one), connection, monitor (no analysed
     frame for too long), storage (the recorder cannot keep up or drops rows) or ft_tare (a
-    tare was skipped or failed: the F/T values carry the old bias)."""
+    tare was skipped or failed: the F/T values carry the old bias). level (an active
+    cf_limit alarm's, else absent): "red", a contact's estimated CF is over the limit, or
+    "amber", only the upper bound of a contact's 90 % interval is (the CF may exceed it)."""
     if kind not in ALARM_KINDS:
         raise ValueError(f"alarm kind must be one of {ALARM_KINDS}, got {kind!r}")
+    if level is not None and level not in ALARM_LEVELS:
+        raise ValueError(f"alarm level must be one of {ALARM_LEVELS}, got {level!r}")
     out = {"type": "alarm", "kind": kind, "active": bool(active), "message": message,
            "since_unix_s": num(since_unix_s)}
     if device is not None:
         out["device"] = device
+    if level is not None:
+        out["level"] = level
     return out
+
+
+def may_exceed_text(f_N: float, f_hi_N: float, cf_limit_N: float,
+                    contact_id: int | None = None) -> str:
+    """The amber cf_limit alarm's message: the contact's estimate, the upper bound of its
+    90 % interval and the limit (N), e.g. "CF may exceed the 0.30 N limit: 0.26 N, up to
+    0.34 N (90 %) at contact #1"."""
+    digits = max(2, 1 - math.floor(math.log10(cf_limit_N))) if cf_limit_N > 0 else 3
+    where = f" at contact #{int(contact_id)}" if contact_id is not None else ""
+    return (f"CF may exceed the {cf_limit_N:.{digits}f} N limit: {f_N:.{digits}f} N, "
+            f"up to {f_hi_N:.{digits}f} N (90 %){where}")
 
 
 def encode_jpeg(image: np.ndarray, width_px: int, quality: int) -> tuple[bytes, int, int]:

@@ -206,7 +206,8 @@ class Runtime:
                 raise RuntimeSetupError(str(exc)) from exc
             robot = self._devices.robot
             self._jog = JogController(robot, robot.limits, self._safety.cf_limit_N,
-                                      self._safety.stop_on_limit)
+                                      self._safety.stop_on_limit,
+                                      stop_on=self._safety.stop_on)
             self._settings = self._initial_settings()
             analyzer = self._settings.analyzer()
             self._roadmap_wire_px = int(np.count_nonzero(analyzer.roadmap_wire))
@@ -233,7 +234,7 @@ class Runtime:
         camera = self.camera
         return LiveLoop(camera, _factory(self.settings, analyzer), self.hub, recorder,
                         self.robot.telemetry, self.ft_sensor, config=self.config,
-                        cf_limit_N=self._safety.cf_limit_N, on_cf=jog.on_cf,
+                        cf_limit_N=self._safety.cf_limit_N, on_cf_interval=jog.on_cf,
                         frame_unix_s=camera.captured_unix_s,
                         robot_flags=self._robot_flags,
                         wall_mm=self._walls_mm if self._phantom_camera else None,
@@ -765,7 +766,10 @@ class Runtime:
             seg["roadmap"] = s.roadmap_source
         sections: dict[str, dict[str, Any]] = {
             "safety": {"cf_limit_N": self._safety.cf_limit_N,
-                       "stop_on_limit": self._safety.stop_on_limit},
+                       "stop_on_limit": self._safety.stop_on_limit,
+                       # the default is written as no key (an older file stays as it was)
+                       "stop_on": (None if self._safety.stop_on == "estimate"
+                                   else self._safety.stop_on)},
             "segmentation": seg}
         if s.calibration_source not in ("twin", "camera"):
             cal = s.calibration.model_dump(mode="json")
@@ -780,16 +784,20 @@ class Runtime:
 
     def safety_info(self) -> dict[str, Any]:
         return {"cf_limit_N": self._safety.cf_limit_N,
-                "stop_on_limit": self._safety.stop_on_limit}
+                "stop_on_limit": self._safety.stop_on_limit,
+                "stop_on": self._safety.stop_on}
 
-    def set_safety(self, cf_limit_N: float, stop_on_limit: bool) -> None:
-        """Change the CF limit (N) for the alarm and the insertion restraint at once."""
+    def set_safety(self, cf_limit_N: float, stop_on_limit: bool,
+                   stop_on: str | None = None) -> None:
+        """Change the CF limit (N) for the alarm and the insertion restraint at once, and
+        what must pass it to stop insertion (stop_on "estimate" or "upper"; None: as is)."""
         try:
-            safety = SafetyConfig.model_validate({**self._safety.model_dump(),
-                                                  "cf_limit_N": cf_limit_N,
-                                                  "stop_on_limit": stop_on_limit})
+            safety = SafetyConfig.model_validate({
+                **self._safety.model_dump(), "cf_limit_N": cf_limit_N,
+                "stop_on_limit": stop_on_limit,
+                "stop_on": self._safety.stop_on if stop_on is None else stop_on})
         except ValidationError as exc:
             raise _section_error("safety", exc) from None
-        self.jog.set_safety(safety.cf_limit_N, safety.stop_on_limit)
+        self.jog.set_safety(safety.cf_limit_N, safety.stop_on_limit, safety.stop_on)
         self.loop.set_cf_limit(safety.cf_limit_N)
         self._safety = safety

@@ -14,6 +14,8 @@ from lumenforce.analysis.config import SegmentationConfig
 from lumenforce.bounds import Within, integral_floats_to_int
 from lumenforce.core import limits
 
+from .config import StopOn
+
 Target = Literal["RCCA", "RSA", "LCCA", "LSA", "other"]
 
 
@@ -310,15 +312,19 @@ class RoadmapPublic(BaseModel):
 
 
 class SafetyIn(_Request):
-    """The CF limit (N) and whether exceeding it stops insertion."""
+    """The CF limit (N), whether exceeding it stops insertion and, optionally (absent: as
+    it is), on what: "estimate" (a contact's estimated CF) or "upper" (the upper bound of a
+    contact's 90 % interval, the amber "may exceed" level)."""
 
     cf_limit_N: Annotated[float, Within(limits.CF_LIMIT_N)]
     stop_on_limit: bool
+    stop_on: StopOn | None = None  # absent (or null): the present setting is kept
 
 
 class SafetyPublic(BaseModel):
     cf_limit_N: float
     stop_on_limit: bool
+    stop_on: StopOn
 
 
 # -- health -------------------------------------------------------------------------------------

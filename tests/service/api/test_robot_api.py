@@ -98,7 +98,7 @@ def test_safety_change_reaches_the_jog_controller(service):
     safety = client.put("/api/config/safety", json={"cf_limit_N": 0.25, "stop_on_limit": False},
                         headers=h)
     try:
-        assert safety.json() == {"cf_limit_N": 0.25, "stop_on_limit": False}
+        assert safety.json() == {"cf_limit_N": 0.25, "stop_on_limit": False, "stop_on": "estimate"}
         state = service.runtime.jog.state()
         assert (state.cf_limit_N, state.stop_on_limit) == (0.25, False)
         assert client.get("/api/config/safety", headers=h).json()["cf_limit_N"] == 0.25

@@ -296,6 +296,9 @@ def get_safety(runtime: RuntimeDep, _: Viewer) -> SafetyPublic:
 @router.put("/safety", response_model=SafetyPublic, responses=_BAD, summary="Set the CF limit")
 def put_safety(body: SafetyIn, runtime: RuntimeDep, _: Operator) -> SafetyPublic:
     """cf_limit_N (N) and stop_on_limit: above the limit an alarm goes out and, if set,
-    insertion stops and only retraction is accepted until the force falls."""
-    runtime.set_safety(body.cf_limit_N, body.stop_on_limit)
+    insertion stops and only retraction is accepted until the force falls. stop_on
+    (optional, absent: unchanged): "estimate", insertion stops when a contact's estimated CF
+    passes the limit, or "upper", already when the upper bound of its 90 % interval does
+    (the amber "may exceed" alarm)."""
+    runtime.set_safety(body.cf_limit_N, body.stop_on_limit, body.stop_on)
     return SafetyPublic.model_validate(runtime.safety_info())
