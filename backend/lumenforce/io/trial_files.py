@@ -117,9 +117,11 @@ class CsvLog:
 def trial_toml(mm_per_px: float, base_px: tuple[float, float], profile: str = "stiff-035",
                roadmap: str = "first_frame", contact: str = "wall", diameter_mm: float = 0.89,
                header: str = "", telemetry: str | None = None,
-               contact_distance_px: float = 3.0) -> str:
-    """The text of a TRIAL.toml with a scale calibration (what simulate and tests write)."""
+               contact_distance_px: float = 3.0, ei_tolerance: float | None = None) -> str:
+    """The text of a TRIAL.toml with a scale calibration (what simulate and tests write);
+    ei_tolerance None: the default's."""
     robot = "" if telemetry is None else f'[robot]\ntelemetry = "{telemetry}"\n'
+    tolerance = "" if ei_tolerance is None else f"ei_tolerance = {ei_tolerance}\n"
     return f"""{header}[calibration]
 mm_per_px = {mm_per_px}
 [base]
@@ -127,7 +129,7 @@ point_px = [{base_px[0]:.3f}, {base_px[1]:.3f}]
 [guidewire]
 profile = "{profile}"
 diameter_mm = {diameter_mm}
-[segmentation]
+{tolerance}[segmentation]
 wire_polarity = "dark"
 wire_threshold = "otsu"
 contact_distance_px = {contact_distance_px}

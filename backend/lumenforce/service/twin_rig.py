@@ -45,5 +45,7 @@ def twin_trial_config(config: RigConfig, twin: DigitalTwin) -> TrialConfig:
     return TrialConfig(
         calibration=config.calibration or CalibrationConfig(mm_per_px=twin.mm_per_px),
         base=config.base or BaseConfig(point_px=[base[0], base[1]]),
-        guidewire=config.guidewire or GuidewireConfig(profile=config.simulation.profile),
+        # the simulated wire is its profile: its EI is exact (a rig's [guidewire] says its own)
+        guidewire=config.guidewire or GuidewireConfig(profile=config.simulation.profile,
+                                                      ei_tolerance=0.0),
         segmentation=segmentation, model=config.model)

@@ -115,6 +115,7 @@ def simulate_trial(phantom_name: str, scenario_name: str, out_dir: Path, *, fps:
     (out_dir / "trial.toml").write_text(trial_toml(
         mm_per_px, (float(base_px[0]), float(base_px[1])), profile, roadmap="roadmap.png",
         telemetry="robot.csv", contact_distance_px=TWIN_CONTACT_DISTANCE_PX,
+        ei_tolerance=0.0,  # the simulated wire is its profile: its EI is exact
         header="# written by lumenforce simulate: analyse with\n"
                "#   lumenforce analyze video.mp4 --config trial.toml --out analysis\n"))
     videos = [_EncoderThread(VideoWriter(out_dir / "video.mp4", fps, (height, width)))]
