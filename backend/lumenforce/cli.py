@@ -401,6 +401,19 @@ def bench_noise(
     run_noise_bench(sigma_mm, draws, echo=typer.echo)
 
 
+@bench_app.command("intervals")
+def bench_intervals(
+    draws: Annotated[int, typer.Option(min=1, max=100,
+                                       help="Camera noise draws per scene.")] = 6,
+) -> None:
+    """The 90 % force intervals on the clean scenes.
+
+    How many true forces they hold per force band, and how wide they are."""
+    from .bench.intervals import run_interval_bench
+
+    run_interval_bench(draws, echo=typer.echo)
+
+
 @bench_app.command("convergence")
 def bench_convergence() -> None:
     """Inverse reactions vs element count.
