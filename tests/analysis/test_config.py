@@ -203,3 +203,26 @@ def test_invalid_toml_reports_line_and_column(tmp_path):
 def test_unreadable_file(tmp_path):
     msg = _error(tmp_path / "absent.toml")
     assert "cannot read" in msg
+
+
+def test_the_ei_tolerance_is_the_key_s_else_a_bending_test_s_spread_else_the_default(tmp_path):
+    import math
+
+    from lumenforce.analysis.config import DEFAULT_EI_TOLERANCE, GuidewireConfig
+
+    measured = tmp_path / "measured.csv"
+    # what `lumenforce ei-from-bending` writes: the mean EI, its spread and the tests per point
+    measured.write_text("distance_from_tip_mm,ei_Nmm2,ei_std_Nmm2,n_trials\n"
+                        "0,10,1,4\n50,200,10,4\n300,400,40,16\n")
+    spread = 1.6448536269514722 * max(1 / 2 / 10, 10 / 2 / 200, 40 / 4 / 400)
+    context = {"base_dir": tmp_path}
+    from_test = GuidewireConfig.model_validate({"profile": str(measured)}, context=context)
+    assert from_test.tolerance == pytest.approx(spread)
+    assert math.isclose(spread, 0.08224, rel_tol=1e-3)
+    stated = GuidewireConfig.model_validate({"profile": str(measured), "ei_tolerance": 0.05},
+                                            context=context)
+    assert stated.tolerance == 0.05
+    assert GuidewireConfig(profile="stiff-035").tolerance == DEFAULT_EI_TOLERANCE == 0.15
+    assert GuidewireConfig(profile="stiff-035", ei_tolerance=0.0).tolerance == 0.0
+    with pytest.raises(ValueError, match="ei_tolerance"):
+        GuidewireConfig(profile="stiff-035", ei_tolerance=1.5)

@@ -13,7 +13,7 @@ from lumenforce.analysis.pipeline import FrameAnalyzer
 from lumenforce.core.calibration import Calibration
 from lumenforce.core.profiles import get_profile
 from lumenforce.core.segmentation.types import SegmentationParams
-from lumenforce.core.uncertainty import MODEL_REL_SIGMA, Z90
+from lumenforce.core.uncertainty import MODEL_REL_SIGMA_ALONG, MODEL_REL_SIGMA_TIP, Z90
 from lumenforce.sim.render import RenderStyle, render_frame, render_roadmap
 from lumenforce.sim.scene import image_scene
 
@@ -52,9 +52,10 @@ def test_a_noisier_camera_gives_wider_intervals_measured_from_the_frame(scene):
     noisy = _analyse(scene, noise_sigma=14.0, ei_tolerance=0.0)
     assert noisy.position_sigma_mm > quiet.position_sigma_mm
     # the measured part of each interval: its sigma without the model's constant relative
-    # one (variances add)
+    # one (variances add; these scenes' contacts are along the wire, none end-on)
+    assert MODEL_REL_SIGMA_TIP > MODEL_REL_SIGMA_ALONG
     measured = [[math.sqrt(max(((c["f_hi_N"] - c["f_N"]) / (Z90 * c["f_N"])) ** 2
-                               - MODEL_REL_SIGMA**2, 0.0)) for _, c in _matched(scene, r)]
+                               - MODEL_REL_SIGMA_ALONG**2, 0.0)) for _, c in _matched(scene, r)]
                 for r in (quiet, noisy)]
     assert np.median(measured[1]) > 1.2 * np.median(measured[0]) > 0
 

@@ -142,5 +142,5 @@ def test_the_one_step_response_matches_full_solves_of_the_moved_walls():
 def test_the_model_error_adds_its_relative_sigma():
     measured, fit = _fit(0.01)
     f = fit.forces[0]["f_N"]
-    (lo, hi), = force_intervals(fit, measured, FrameErrors(0.0, (0.0,), 0.0, 0.0, 0.1))
+    (lo, hi), = force_intervals(fit, measured, FrameErrors(0.0, (0.0,), 0.0, 0.0, (0.1,)))
     assert (lo, hi) == pytest.approx((f * (1 - Z90 * 0.1), f * (1 + Z90 * 0.1)), rel=1e-6)

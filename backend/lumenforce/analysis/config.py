@@ -33,7 +33,7 @@ from lumenforce.core.profiles import ALIASES, PROFILES, UnknownProfileError, get
 from lumenforce.core.segmentation.types import SegmentationParams
 from lumenforce.errors import LumenForceError
 from lumenforce.io.calibration_json import load_calibration
-from lumenforce.io.profile_csv import read_ei_profile_csv
+from lumenforce.io.profile_csv import read_ei_profile_csv, read_ei_spread
 
 _SEG = SegmentationParams()
 MAX_LIVE_ELEMENTS = 2000  # a frame's solve stays bounded (the default 100 is exact to 1e-5)
@@ -146,6 +146,9 @@ class BaseConfig(_Section):
         return v
 
 
+DEFAULT_EI_TOLERANCE = 0.15  # EI's 90 % relative range where neither maker nor test gives one
+
+
 class GuidewireConfig(_Section):
     """Guidewire: built-in profile name (PROFILES/ALIASES) or EI CSV path; outer diameter [mm].
 
@@ -155,10 +158,12 @@ class GuidewireConfig(_Section):
     profile: str = Field(min_length=1, max_length=1000)
     diameter_mm: Annotated[float, Within(limits.DIAMETER_MM)] = 0.89
     # the relative half-width of the 90 % range of the true EI around the profile (0: exact);
-    # 0.15 where the maker gives none. It widens every force's interval (forces scale with EI)
-    ei_tolerance: Annotated[float, Within(limits.EI_TOLERANCE)] = 0.15
+    # unset: an ei-from-bending CSV's own spread, else DEFAULT_EI_TOLERANCE. It widens every
+    # force's interval (at a measured deflection the forces scale with EI)
+    ei_tolerance: Annotated[float | None, Within(limits.EI_TOLERANCE)] = None
     _csv_path: Path | None = PrivateAttr(None)
     _ei_table: list[list[float]] | None = PrivateAttr(None)
+    _ei_spread: float | None = PrivateAttr(None)
 
     @field_validator("profile")
     @classmethod
@@ -182,7 +187,18 @@ class GuidewireConfig(_Section):
         if self.profile not in PROFILES and self.profile not in ALIASES:
             self._csv_path = Path(self.profile)
             self._ei_table = read_ei_profile_csv(self._csv_path)
+            self._ei_spread = read_ei_spread(self._csv_path)
         return self
+
+    @property
+    def tolerance(self) -> float:
+        """The EI tolerance in use: the key's, else the CSV's measured spread, else
+        DEFAULT_EI_TOLERANCE (a maker's profile with no stated tolerance)."""
+        if self.ei_tolerance is not None:
+            return float(self.ei_tolerance)
+        if self._ei_spread is not None:
+            return min(self._ei_spread, limits.EI_TOLERANCE.hi)
+        return DEFAULT_EI_TOLERANCE
 
     @property
     def csv_path(self) -> Path | None:

@@ -218,4 +218,4 @@ def build_analyzer(roadmap_gray: np.ndarray, calibration: CalibrationConfig,
         material["elements"] = model.elements
     return FrameAnalyzer(roadmap_gray, calibration.to_calibration(),
                          np.asarray(base_px, dtype=float), material, segmentation.params(),
-                         model.contact, guidewire.ei_tolerance)
+                         model.contact, guidewire.tolerance)

@@ -66,8 +66,8 @@ def run_interval_bench(draws: int = 6, echo: Callable[[str], None] = print) -> d
          f"noise draws, {matches.truth} true contacts, {len(matches.frame)} matched "
          "(EI exact: ei_tolerance 0)")
     echo("  band          inside   median width / estimate   n")
-    names = ["all", *(f"{1e3 * lo:g}-{'' if math.isinf(hi) else f'{1e3 * hi:g} '}mN"
-                      .replace("- mN", "+ mN") for lo, hi in BANDS_N)]
+    names = ["all", *(f"> {1e3 * lo:g} mN" if math.isinf(hi) else f"{1e3 * lo:g}-{1e3 * hi:g} mN"
+                      for lo, hi in BANDS_N)]
     for name, c in zip(names, [figures["all"], *figures["bands"]], strict=True):
         inside = "   -  " if not c["n"] else f"{100 * c['coverage']:5.1f}%"
         echo(f"  {name:12s}  {inside}   {c['width']:6.2f}                  {c['n']:4d}")

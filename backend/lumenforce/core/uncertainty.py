@@ -12,10 +12,13 @@ The error sources, each measured in the frame it applies to:
 - the base tangent: the least-squares error of the base fit's derivative for that scatter;
 - the guidewire's EI: `[guidewire] ei_tolerance`, the relative half-width of the 90 % range
   of the true EI around the profile;
-- the inverse model's own error, MODEL_REL_SIGMA of the force: what the sources above do not
-  see (the wall friction the frictionless inverse leaves out, the segmentation's bias where
-  the wire's blur meets the wall's, the mesh). It is the one calibrated constant: measured on
-  the digital twin's trials (the README gives the coverage it yields, per force band).
+- the inverse model's own error, a fraction of the force: what the sources above do not see
+  (the wall friction the frictionless inverse leaves out, the segmentation's bias where the
+  wire's blur meets the wall's, the mesh). Larger for a tip pressed end-on into the wall
+  (MODEL_REL_SIGMA_TIP: its force is mostly axial and bends the wire little, so the shape
+  says less about it) than along the wire (MODEL_REL_SIGMA_ALONG). These two are the
+  calibrated constants: measured on the digital twin's trials (the README gives the coverage
+  they yield, per force band).
 
 They are propagated by linearisation through the solver: one finite-difference re-solve per
 source (the wall point moved along its normal by its error, the normal turned by its error,
@@ -42,7 +45,10 @@ from .segmentation.types import ImageContact, VesselBoundary
 Z90 = 1.6448536269514722  # the standard normal's 95 % quantile: a central 90 % interval
 MIN_POSITION_MM = 0.005  # below this the centerline's scatter is subpixel rounding
 MIN_NORMAL_RAD = math.radians(1.0)  # a straight wall's normal is known to about a degree
-MODEL_REL_SIGMA = 0.115  # calibrated on 6 twin trials (901 contacts): 88 % coverage pooled
+# calibrated on 6 twin trials (910 contacts, 257 of them end-on tips): end-on tips' median
+# error was 13 %, the others' 7.6 %
+MODEL_REL_SIGMA_ALONG = 0.08
+MODEL_REL_SIGMA_TIP = 0.15
 NORMAL_SPREAD_PX = 12.0  # radius around a touching point whose wall normals are compared
 SAME_WALL_COS = 0.5  # normals of one wall's points agree with the contact's by more than this
 
@@ -50,14 +56,14 @@ SAME_WALL_COS = 0.5  # normals of one wall's points agree with the contact's by 
 @dataclass(frozen=True)
 class FrameErrors:
     """One frame's 1-sigma errors: the wire's position at the contacts (mm), each measured
-    contact's normal (rad), the base tangent (rad), EI's 90 % relative tolerance, and the
-    model's own relative error (1-sigma, of the force)."""
+    contact's normal (rad), the base tangent (rad), EI's 90 % relative tolerance, and each
+    measured contact's model error (1-sigma, relative to its force; none: 0)."""
 
     position_mm: float
     normal_rad: tuple[float, ...]
     base_angle_rad: float
     ei_tolerance: float
-    model_rel: float = 0.0
+    model_rel: tuple[float, ...] = ()
 
 
 def centerline_scatter_mm(centerline_mm: np.ndarray) -> float:
@@ -153,7 +159,8 @@ def frame_errors(measured: MeasuredWire, fit: InverseFit, seg_contacts: Sequence
     return FrameErrors(position, tuple(normal_sigma_rad(boundary, c, centerline_px,
                                                         position_px) for c in seg_contacts),
                        base if math.isfinite(base) else 0.0, float(ei_tolerance),
-                       MODEL_REL_SIGMA)
+                       tuple(MODEL_REL_SIGMA_TIP if c.at_tip else MODEL_REL_SIGMA_ALONG
+                             for c in seg_contacts))
 
 
 def _rotated(v: np.ndarray, angle: float) -> np.ndarray:
@@ -210,7 +217,9 @@ def force_intervals(fit: InverseFit, measured: MeasuredWire, errors: FrameErrors
                                                     for i in pin_sources], dtype=float))
                    if pin_sources and frame is not None else np.zeros((len(pin_sources), 2)))
     variants = _variants(case, pin_normals, errors, fit.used[:n_walls])
-    variance = (f_now * errors.ei_tolerance / Z90) ** 2 + (f_now * errors.model_rel) ** 2
+    model = np.array([errors.model_rel[i] if i < len(errors.model_rel) else 0.0
+                      for i in fit.used])
+    variance = (f_now * errors.ei_tolerance / Z90) ** 2 + (f_now * model) ** 2
     unknown = np.zeros(k, dtype=bool)
     for forces in resolve_near(case, solved, variants):
         if forces is None:

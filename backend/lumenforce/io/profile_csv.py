@@ -149,6 +149,24 @@ def read_ei_profile_csv(path: StrPath) -> list[list[float]]:
     return [[d, ei] for d, ei, _ in table]
 
 
+def read_ei_spread(path: StrPath) -> float | None:
+    """The relative half-width of the 90 % range of the mean EI that an `ei-from-bending`
+    profile carries (its ei_std_Nmm2 over sqrt(n_trials), at the position where it is
+    largest relative to EI), or None for a profile without them (or single trials)."""
+    header, rows = _read_table(path, (EI_COLUMNS[0], EI_COLUMNS[1]))
+    if EI_COLUMNS[2].lower() not in header or EI_COLUMNS[3].lower() not in header:
+        return None
+    worst: float | None = None
+    for line, cells in rows:
+        ei = _number(path, line, cells, header, EI_COLUMNS[1])
+        std = _number(path, line, cells, header, EI_COLUMNS[2])
+        n = _number(path, line, cells, header, EI_COLUMNS[3])
+        if n >= 2 and std >= 0 and ei > 0:
+            spread = 1.6448536269514722 * std / math.sqrt(n) / ei  # z of a central 90 %
+            worst = spread if worst is None else max(worst, spread)
+    return worst
+
+
 def run_ei_from_bending(test_csv: StrPath, out_csv: StrPath) -> BendingProfile:
     """Read bending tests from ``test_csv``, compute the EI profile, write it to ``out_csv``."""
     profile = ei_from_bending(*read_bending_csv(test_csv))

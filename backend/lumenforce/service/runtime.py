@@ -582,7 +582,7 @@ class Runtime:
         return {"profile": gw.csv_path.name if gw.csv_path else gw.profile,
                 "diameter_mm": gw.diameter_mm, "csv": gw.csv_path is not None,
                 "ei_profile": [list(map(float, r)) for r in gw.case_fields()["ei_profile"]],
-                "source": s.guidewire_source}
+                "ei_tolerance": gw.tolerance, "source": s.guidewire_source}
 
     def _set_guidewire(self, profile: str, diameter_mm: float | None, source: str
                        ) -> dict[str, Any]:

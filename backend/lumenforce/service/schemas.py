@@ -262,13 +262,15 @@ class GuidewireProfileIn(_Request):
 
 
 class GuidewirePublic(BaseModel):
-    """The guidewire profile in use: its name or uploaded file, diameter (mm), and the EI
-    table [[distance_from_tip_mm, EI_Nmm2], ...]."""
+    """The guidewire profile in use: its name or uploaded file, diameter (mm), the EI
+    table [[distance_from_tip_mm, EI_Nmm2], ...] and the EI tolerance the force intervals use
+    (the relative half-width of the true EI's 90 % range)."""
 
     profile: str
     diameter_mm: float
     csv: bool
     ei_profile: list[list[float]]
+    ei_tolerance: float
     source: str
 
 
