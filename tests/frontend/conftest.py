@@ -108,8 +108,9 @@ class Service:
 
 def _rig(directory: Path, port: int) -> Path:
     path = directory / "rig.toml"
-    # A smaller twin keeps the 2-core CI machine responsive: 15 FPS at 0.4 mm/px (a smaller
-    # image) still exercises every message type and the render loop.
+    # A smaller twin keeps the 2-core CI machine responsive: 0.4 mm/px (a smaller image)
+    # still exercises every message type and the render loop; a tare (the F/T tare button,
+    # each trial's start) averages the sensor for 0.2 s instead of the default 1 s.
     path.write_text(f"""
 [server]
 port = {port}
@@ -121,6 +122,8 @@ mm_per_px = 0.4
 [safety]
 cf_limit_N = 5.0
 stop_on_limit = true
+[ft_sensor]
+tare_s = 0.2
 [auth]
 viewer_token = "{TOKENS['viewer']}"
 operator_token = "{TOKENS['operator']}"
@@ -251,6 +254,20 @@ def wait_signed_in(page: Any, role: str, timeout_ms: float = 20_000,
         pytest.fail(f"not signed in as {role} after {timeout_ms / 1000:g} s: "
                     f"window.lumenforce = {hook_state(page)}, url {page.url}, "
                     f"errors {console.errors if console else '?'}")
+
+
+def open_replay(page: Any, button: Any, timeout_s: float = 10.0) -> Any:
+    """Click a trial row's replay-open button once the list shows the trial stopped (it is
+    disabled until then); the replay panel, visible."""
+    button.wait_for(timeout=timeout_s * 1000)
+    deadline = time.monotonic() + timeout_s
+    while button.is_disabled():  # the list refreshes: now stopped
+        assert time.monotonic() < deadline, "replay stays disabled for a stopped trial"
+        page.wait_for_timeout(100)  # polling with a deadline
+    button.click()
+    panel = page.get_by_test_id("replay-panel")
+    panel.wait_for(state="visible", timeout=timeout_s * 1000)
+    return panel
 
 
 def open_dashboard(browser: Any, service: Service, role: str | None,

@@ -20,7 +20,16 @@ from typing import Any
 
 import pytest
 
-from .conftest import MEASURED, REPO, TOKENS, Service, Session, summary, wait_signed_in
+from .conftest import (
+    MEASURED,
+    REPO,
+    TOKENS,
+    Service,
+    Session,
+    open_replay,
+    summary,
+    wait_signed_in,
+)
 
 pytestmark = pytest.mark.browser
 
@@ -437,14 +446,7 @@ def test_a_stopped_trial_replays_its_overlay_images_and_chart(dashboard, service
                                                              replay["images"])
     page = dashboard("viewer").page  # any role replays
     button = _trial_row(page, trial["id"]).get_by_test_id("replay-open")
-    button.wait_for(timeout=10_000)
-    deadline = time.monotonic() + 10.0
-    while button.is_disabled():  # the list refreshes: now stopped
-        assert time.monotonic() < deadline, "replay stays disabled for a stopped trial"
-        page.wait_for_timeout(100)  # polling with a deadline
-    button.click()
-    panel = by_id(page, "replay-panel")
-    panel.wait_for(state="visible", timeout=10_000)
+    panel = open_replay(page, button)
     assert panel.get_attribute("data-trial-id") == str(trial["id"])
     first = replay["frames"][0]["frame"]
     assert panel.get_attribute("data-frame") == str(first)

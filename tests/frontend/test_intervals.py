@@ -14,7 +14,7 @@ from typing import Any
 
 import pytest
 
-from .conftest import Service, Session
+from .conftest import Service, Session, open_replay
 
 pytestmark = pytest.mark.browser
 
@@ -198,14 +198,7 @@ def test_the_replay_draws_the_whiskers_and_the_band(dashboard, service: Service,
     page = session.page
     button = page.locator(f'[data-testid="trial-row"][data-trial-id="{trial["id"]}"]'
                           ).get_by_test_id("replay-open")
-    button.wait_for(timeout=10_000)
-    deadline = time.monotonic() + 10.0
-    while button.is_disabled():  # the list refreshes: now stopped
-        assert time.monotonic() < deadline, "replay stays disabled for a stopped trial"
-        page.wait_for_timeout(100)  # polling with a deadline
-    button.click()
-    panel = page.get_by_test_id("replay-panel")
-    panel.wait_for(state="visible", timeout=10_000)
+    panel = open_replay(page, button)
     page.wait_for_function(
         "() => document.querySelector('[data-testid=replay-panel]').dataset.loaded === 'true'",
         timeout=20_000)

@@ -14,7 +14,7 @@ import pytest
 
 from lumenforce.service.storage import TrialStore, make_engine
 
-from .conftest import Service
+from .conftest import Service, open_replay
 
 pytestmark = pytest.mark.browser
 
@@ -186,14 +186,7 @@ def test_a_replay_longer_than_a_page_loads_page_by_page(dashboard, service, arti
 
         page.route(lambda url: "/replay?" in url and "offset=0&" not in url, later_page)
         button = _row(page, trial["id"]).get_by_test_id("replay-open")
-        button.wait_for(timeout=10_000)
-        deadline = time.monotonic() + 10.0
-        while button.is_disabled():  # the list refreshes: now stopped
-            assert time.monotonic() < deadline, "replay stays disabled for a stopped trial"
-            page.wait_for_timeout(100)  # polling with a deadline
-        button.click()
-        panel = page.get_by_test_id("replay-panel")
-        panel.wait_for(state="visible", timeout=10_000)
+        panel = open_replay(page, button)
 
         # the first page is shown and scrubbed while the second is still on its way
         page.wait_for_function("() => document.getElementById('replay-panel').dataset"

@@ -18,6 +18,7 @@ from lumenforce.service import messages as msg
 from lumenforce.service.config import RigConfigError, rig_config_from_dict
 from lumenforce.service.jog import JogController, JogStateError, JogValueError
 from lumenforce.service.loop import LiveLoop
+from tests.service.live import test_loop
 
 LIMIT = 0.3
 LIMITS = RobotLimits(max_insertion_mm_s=20.0, max_rotation_deg_s=180.0,
@@ -54,15 +55,7 @@ class ScriptedAnalyzer:
         return result
 
 
-class RecordingHub:
-    clients = 0
-
-    def __init__(self) -> None:
-        self.messages: list[dict] = []
-
-    def publish(self, message: dict) -> None:
-        self.messages.append(message)
-
+class RecordingHub(test_loop.RecordingHub):
     def alarms(self) -> list[dict]:
         return [m for m in self.messages if m["type"] == "alarm" and m["kind"] == "cf_limit"]
 
