@@ -82,28 +82,49 @@ def test_forces_from_rendered_frames_match_the_loads(tmp_path, spec):
     assert len(ids) == len(scene.truth)
 
 
+def _run_side_by_side(commands: list[list[str]], timeout_s: float
+                      ) -> list[subprocess.CompletedProcess]:
+    """The commands run at the same time (each its own interpreter: their start-ups overlap);
+    each one's CompletedProcess (text output), in order."""
+    procs = [subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+             for argv in commands]
+    done = []
+    try:
+        for argv, proc in zip(commands, procs, strict=True):
+            out, err = proc.communicate(timeout=timeout_s)
+            done.append(subprocess.CompletedProcess(argv, proc.returncode, out, err))
+    finally:
+        for proc in procs:
+            if proc.poll() is None:
+                proc.kill()
+                proc.communicate()
+    return done
+
+
 def test_cli_analyze_with_overlay_and_bad_inputs(tmp_path):
     scene = image_scene(SEPARATED_SPECS[0])
     video, config = write_trial(tmp_path, scene, frames=2)
     out = tmp_path / "out"
     run = [sys.executable, "-m", "lumenforce", "analyze"]
-    proc = subprocess.run([*run, str(video), "--config", str(config), "--out", str(out),
-                           "--overlay", str(tmp_path / "overlay.mp4"), "--fps", "30"],
-                          capture_output=True, text=True, timeout=600)
+    # a missing video, a non-video file, a config with a bad key: one line, exit status 2
+    (tmp_path / "junk.mp4").write_text("not a video")
+    bad_config = tmp_path / "bad.toml"
+    bad_config.write_text(config.read_text().replace("mm_per_px = 0.2", "mm_per_px = -1"))
+    bad = ([str(tmp_path / "none.mp4"), "--config", str(config)],
+           [str(tmp_path / "junk.mp4"), "--config", str(config)],
+           [str(video), "--config", str(bad_config)])
+    # the good run and the three bad ones side by side (each bad one its own --out)
+    proc, *refused = _run_side_by_side(
+        [[*run, str(video), "--config", str(config), "--out", str(out),
+          "--overlay", str(tmp_path / "overlay.mp4"), "--fps", "30"]]
+        + [[*run, *args, "--out", str(tmp_path / f"o2-{k}")] for k, args in enumerate(bad)],
+        timeout_s=600)
     assert proc.returncode == 0, proc.stderr
     assert json.loads((out / "summary.json").read_text())["frames"] == 2
     cap = cv2.VideoCapture(str(tmp_path / "overlay.mp4"))
     assert int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) == 2
     cap.release()
-    # a missing video, a non-video file, a config with a bad key: one line, exit status 2
-    (tmp_path / "junk.mp4").write_text("not a video")
-    bad_config = tmp_path / "bad.toml"
-    bad_config.write_text(config.read_text().replace("mm_per_px = 0.2", "mm_per_px = -1"))
-    for args in ([str(tmp_path / "none.mp4"), "--config", str(config)],
-                 [str(tmp_path / "junk.mp4"), "--config", str(config)],
-                 [str(video), "--config", str(bad_config)]):
-        proc = subprocess.run([*run, *args, "--out", str(tmp_path / "o2")],
-                              capture_output=True, text=True, timeout=300)
+    for args, proc in zip(bad, refused, strict=True):
         assert proc.returncode == 2, (args, proc.stderr)
         assert len(proc.stderr.strip().splitlines()) == 1, proc.stderr
 

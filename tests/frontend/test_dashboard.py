@@ -66,6 +66,10 @@ def number_in(text: str) -> float:
 
 
 def insertion_text(page: Any) -> float:
+    # a page just signed in shows "—" until its first robot message (late on a loaded
+    # machine): the number once there is one
+    page.wait_for_function("() => /\\d/.test(document.querySelector("
+                           "'[data-testid=robot-insertion]').textContent)", timeout=10_000)
     return number_in(by_id(page, "robot-insertion").inner_text())
 
 

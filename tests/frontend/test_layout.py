@@ -4,15 +4,19 @@ its digits, one colour scale for contact force, no report panel for roles that c
 
 Same fixtures as test_dashboard.py: one `lumenforce serve` on the twin shared by the package,
 Debian's Chromium (tests/frontend/conftest.py). Each test brings the robot where it needs it.
+The tests share one signed-in page per role for the module (a sign-in is a new browser
+context, a page load and a websocket); the laptop windows are one page resized in turn.
 """
 
 from __future__ import annotations
 
+import contextlib
+from collections.abc import Iterator
 from typing import Any
 
 import pytest
 
-from .conftest import Service, Session
+from .conftest import VIEWPORT, Service, Session, open_dashboard
 
 pytestmark = pytest.mark.browser
 
@@ -39,6 +43,22 @@ BOXES_JS = """() => {
 }"""
 
 
+@pytest.fixture(scope="module")
+def pages(browser, service: Service) -> Iterator[Any]:
+    """One signed-in dashboard per role for the module (opened when first asked for)."""
+    sessions: dict[str, Session] = {}
+
+    def get(role: str) -> Session:
+        if role not in sessions:
+            sessions[role] = open_dashboard(browser, service, role)
+        return sessions[role]
+
+    yield get
+    for session in sessions.values():
+        with contextlib.suppress(Exception):
+            session.context.close()
+
+
 def painted(page: Any, frames: int = 5, timeout_ms: float = 20_000) -> None:
     start = page.evaluate("window.lumenforce.framesPainted")
     page.wait_for_function(f"() => window.lumenforce.framesPainted >= {start + frames}",
@@ -51,16 +71,18 @@ def module(page: Any, path: str, body: str) -> Any:
 
 
 @pytest.mark.parametrize(("width", "height"), LAPTOPS, ids=[f"{w}x{h}" for w, h in LAPTOPS])
-def test_live_view_max_cf_jog_pad_and_estop_fit_the_window(dashboard, artifacts, width,
-                                                            height):
-    session: Session = dashboard("operator")
+def test_live_view_max_cf_jog_pad_and_estop_fit_the_window(pages, artifacts, width, height):
+    session: Session = pages("operator")  # one page, resized to each laptop's window
     page = session.page
     page.set_viewport_size({"width": width, "height": height})
-    painted(page)
-    page.evaluate("() => new Promise((ok) => requestAnimationFrame("
-                  "() => requestAnimationFrame(ok)))")
-    got = page.evaluate(BOXES_JS)
-    page.screenshot(path=str(artifacts / f"layout-{width}x{height}.png"))
+    try:
+        painted(page)
+        page.evaluate("() => new Promise((ok) => requestAnimationFrame("
+                      "() => requestAnimationFrame(ok)))")
+        got = page.evaluate(BOXES_JS)
+        page.screenshot(path=str(artifacts / f"layout-{width}x{height}.png"))
+    finally:
+        page.set_viewport_size(VIEWPORT)
     assert got["scrollX"] == 0 and got["scrollY"] == 0, got
     assert got["width"] <= width and got["height"] <= height, got
     outside = {name: b for name, b in got["boxes"].items()
@@ -73,9 +95,9 @@ def test_live_view_max_cf_jog_pad_and_estop_fit_the_window(dashboard, artifacts,
     assert session.console.errors == []
 
 
-def test_no_contact_reads_no_contact_not_zero_newtons(dashboard, service: Service):
+def test_no_contact_reads_no_contact_not_zero_newtons(pages, service: Service):
     service.insertion_between(15.0, 35.0)  # the wire is in the view but free of the wall
-    page = dashboard("viewer").page
+    page = pages("viewer").page
     page.wait_for_function(
         "() => { const f = window.lumenforce.lastFrame;"
         " return f && f.status === 'ok' && f.contacts.length === 0; }", timeout=20_000)
@@ -88,8 +110,8 @@ def test_no_contact_reads_no_contact_not_zero_newtons(dashboard, service: Servic
     assert "0.0000" not in readout.inner_text()
 
 
-def test_the_max_cf_text_of_a_frame(dashboard):
-    page = dashboard("viewer").page
+def test_the_max_cf_text_of_a_frame(pages):
+    page = pages("viewer").page
     got = module(page, "/js/format.js", """[
       m.maxCfText(null),
       m.maxCfText({status: 'ok', contacts: [], max_f_N: null}),
@@ -101,8 +123,8 @@ def test_the_max_cf_text_of_a_frame(dashboard):
     assert got == ["—", "no contact", "no contact", "0.012", "0.0000", "—"], got
 
 
-def test_stress_keeps_significant_digits(dashboard):
-    page = dashboard("viewer").page
+def test_stress_keeps_significant_digits(pages):
+    page = pages("viewer").page
     got = module(page, "/js/format.js",
                  "[0.2, 0.234, 4.56, 9.94, 12.3, 480.6, 0, null, 0.0012].map(m.megapascals)")
     assert got == ["0.20", "0.23", "4.6", "9.9", "12", "481", "0", "—", "0.0012"], got
@@ -111,10 +133,10 @@ def test_stress_keeps_significant_digits(dashboard):
 
 
 def test_inactive_robot_chips_are_hidden_and_the_estop_chip_shows_when_latched(
-        dashboard, service: Service):
+        pages, service: Service):
     service.settle_robot()
     assert not service.robot()["estop"]
-    page = dashboard("operator").page
+    page = pages("operator").page
     page.wait_for_function("() => document.getElementById('robot-state').textContent !== '—'",
                            timeout=20_000)
     for chip in ("flag-estop", "flag-blocked", "flag-jog"):
@@ -129,10 +151,10 @@ def test_inactive_robot_chips_are_hidden_and_the_estop_chip_shows_when_latched(
     assert not service.robot()["estop"]
 
 
-def test_one_colour_scale_for_contact_force(dashboard):
+def test_one_colour_scale_for_contact_force(pages):
     """The live view's arrows and the wall map colour a force the same way (0 .. CF limit),
     and the arrows' length scale is the documented one."""
-    page = dashboard("viewer").page
+    page = pages("viewer").page
     colours = module(page, "/js/colors.js", """({
       zero: m.forceColor(0, 5), limit: m.forceColor(5, 5), over: m.forceColor(6, 5),
       small: m.forceColor(0.005, 5), sameFraction: m.forceColor(0.15, 0.3) === m.forceColor(2.5, 5),
@@ -147,11 +169,11 @@ def test_one_colour_scale_for_contact_force(dashboard):
     assert lengths[3] == pytest.approx(14 + 76 * 2 ** 0.5), lengths
 
 
-def test_the_report_panel_is_only_for_the_researcher(dashboard):
+def test_the_report_panel_is_only_for_the_researcher(pages):
     for role in ("viewer", "operator"):
-        page = dashboard(role).page
+        page = pages(role).page
         assert not page.locator("#report-panel").is_visible(), role
-    page = dashboard("researcher").page
+    page = pages("researcher").page
     page.locator("#report-panel").wait_for(state="visible", timeout=10_000)
     # the table fills when /api/reports/by-target answers
     page.get_by_test_id("report-by-target").wait_for(state="visible", timeout=10_000)

@@ -24,6 +24,13 @@ def config(tmp_path, **sections):
     return rig_config_from_dict(rig(tmp_path / "data", **sections), environ={})
 
 
+def twin_of(cfg):
+    """The rig's digital twin in this process (the same devices; no worker process to start:
+    build_devices only wires them, test_all_simulated_are_the_twins_devices and the Runtime
+    tests use the worker process the service runs)."""
+    return make_twin(cfg, in_process=True)
+
+
 def test_all_simulated_are_the_twins_devices(tmp_path) -> None:
     cfg = config(tmp_path)
     twin = make_twin(cfg)
@@ -40,7 +47,7 @@ def test_opencv_and_nidaqmx_with_a_stand_in_task(tmp_path) -> None:
     cfg = config(tmp_path, camera={"driver": "opencv", "source": str(video)},
                  ft_sensor={"driver": "nidaqmx", "device": "Dev2", "calibration_file": str(cal)})
     task = FakeTask()
-    devices = build_devices(cfg, make_twin(cfg), ft_task_factory=lambda: task)
+    devices = build_devices(cfg, twin_of(cfg), ft_task_factory=lambda: task)
     try:
         assert isinstance(devices.camera, OpencvCamera)
         assert isinstance(devices.ft_sensor, NidaqForceSensor)
@@ -55,7 +62,7 @@ def test_missing_nidaq_driver_gives_an_unavailable_sensor(tmp_path) -> None:
     cal = tmp_path / "FT1.cal"
     cal.write_text(cal_xml())
     cfg = config(tmp_path, ft_sensor={"driver": "nidaqmx", "calibration_file": str(cal)})
-    devices = build_devices(cfg, make_twin(cfg))
+    devices = build_devices(cfg, twin_of(cfg))
     assert isinstance(devices.ft_sensor, UnavailableForceSensor)
     status = devices.ft_sensor.status()
     assert not status.ok and "NI-DAQmx driver is not installed" in status.message
@@ -67,12 +74,12 @@ def test_missing_nidaq_driver_gives_an_unavailable_sensor(tmp_path) -> None:
 def test_bad_ft_config_raises_naming_the_key(tmp_path) -> None:
     cfg = config(tmp_path, ft_sensor={"driver": "nidaqmx"})
     with pytest.raises(DeviceError, match="ft_sensor.calibration_file"):
-        build_devices(cfg, make_twin(cfg))
+        build_devices(cfg, twin_of(cfg))
     bad = tmp_path / "bad.cal"
     bad.write_text("<FTSensor>")
     cfg = config(tmp_path, ft_sensor={"driver": "nidaqmx", "calibration_file": str(bad)})
     with pytest.raises(DeviceError, match="bad.cal: not well-formed"):
-        build_devices(cfg, make_twin(cfg))
+        build_devices(cfg, twin_of(cfg))
 
 
 class ExternalRobot:
@@ -115,7 +122,7 @@ def test_mixed_rig_twin_follows_the_real_robot(tmp_path, monkeypatch) -> None:
     monkeypatch.setattr(dynamixel_robot.DynamixelRobot, "from_config",
                         classmethod(lambda cls, section: robot))
     cfg = config(tmp_path, robot={"driver": "dynamixel"})
-    twin = make_twin(cfg)
+    twin = twin_of(cfg)
     followed = []
     monkeypatch.setattr(twin, "follow", followed.append)
     devices = build_devices(cfg, twin)
@@ -128,7 +135,7 @@ def test_mixed_rig_twin_follows_the_real_robot(tmp_path, monkeypatch) -> None:
 def test_unconnectable_robot_refuses_start(tmp_path) -> None:
     cfg = config(tmp_path, robot={"driver": "dynamixel", "port": str(tmp_path / "ttyNONE")})
     with pytest.raises(DeviceError, match="ttyNONE"):
-        build_devices(cfg, make_twin(cfg))
+        build_devices(cfg, twin_of(cfg))
 
 
 def test_runtime_runs_with_the_ft_sensor_unavailable(tmp_path) -> None:

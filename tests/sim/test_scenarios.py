@@ -4,8 +4,7 @@ shapes and small increments; a script that cannot says so."""
 import numpy as np
 import pytest
 
-from lumenforce.core.profiles import get_profile
-from lumenforce.sim.navigation import GuidewireSimulator, NavigationSettings, WireState
+from lumenforce.sim.navigation import WireState
 from lumenforce.sim.phantom import which_vessel
 from lumenforce.sim.phantom_library import PHANTOMS, get_phantom
 from lumenforce.sim.scenarios import (
@@ -21,22 +20,21 @@ from lumenforce.sim.scenarios import (
 
 @pytest.mark.parametrize("phantom_name", sorted(PHANTOMS))
 @pytest.mark.parametrize("name", sorted(SCENARIOS))
-def test_each_script_reaches_its_target_in_each_phantom(name, phantom_name):
+def test_each_script_reaches_its_target_in_each_phantom(name, phantom_name, scripted_runs):
+    # the script ran on the physics (GuidewireSimulator, the stiff wire, mu 0.05) in a
+    # background process started with the session (tests/sim/background_runs.py)
     scenario = get_scenario(name)
-    sim = GuidewireSimulator(get_phantom(phantom_name), get_profile("stiff-035").case_fields(),
-                             NavigationSettings(mu=0.05))
-    finite: list[bool] = []
-    result = run_scenario(scenario, sim,
-                          on_step=lambda s: finite.append(bool(np.isfinite(
-                              sim.shape_world(s)).all())))
-    tip_vessel = which_vessel(sim.phantom, sim.shape_world()[-1, 1:3])
+    phantom = get_phantom(phantom_name)
+    run = scripted_runs.get(name, phantom_name)
+    result, finite = run.result, run.finite
+    tip_vessel = which_vessel(phantom, run.tip_xy_mm)
     assert result.reached, result.message
     assert tip_vessel == result.tip_vessel == scenario.target_vessel
-    ostium = sim.phantom.vessel(scenario.target_vessel).centerline_mm[0]
-    assert np.hypot(*(sim.shape_world()[-1, 1:3] - ostium)) >= scenario.route[-1].depth_mm
+    ostium = phantom.vessel(scenario.target_vessel).centerline_mm[0]
+    assert np.hypot(*(run.tip_xy_mm - ostium)) >= scenario.route[-1].depth_mm
     assert finite and all(finite)
     assert len(finite) == len(result.waypoints)
-    assert result.waypoints[-1] == (sim.state.insertion_mm, sim.state.rotation_deg)
+    assert result.waypoints[-1] == run.final
     steps = np.diff(np.array([(0.0, 0.0), *result.waypoints]), axis=0)
     assert np.abs(steps[:, 0]).max() <= 2.0 + 1e-9 and np.abs(steps[:, 1]).max() <= 10.0 + 1e-9
 

@@ -5,7 +5,6 @@ import csv
 import json
 import subprocess
 import sys
-import time
 
 import av
 import cv2
@@ -16,58 +15,39 @@ from lumenforce.analysis.compare import compare_contacts, read_contacts
 from lumenforce.analysis.config import load_trial_config
 from lumenforce.io.trial_files import CONTACT_COLUMNS
 
-ANALYSES = {"analysis": "video.mp4", "analysis_lossless": "video_lossless.mkv"}
+from .background_runs import ANALYSES
+
 ANALYZE_TIMEOUT_S = 900
+SIMULATE_TIMEOUT_S = 1200
 
 
 @pytest.fixture(scope="module")
-def trial(tmp_path_factory):
-    out = tmp_path_factory.mktemp("twin")
-    proc = subprocess.run([sys.executable, "-m", "lumenforce", "simulate", "--phantom",
-                           "aortic-arch", "--scenario", "rcca", "--out", str(out), "--lossless"],
-                          capture_output=True, text=True, timeout=1200)
-    assert proc.returncode == 0, proc.stderr
-    return out
+def trial(twin_trial_run):
+    """The trial `lumenforce simulate` recorded (started in the background with the session,
+    tests/conftest.py; its two analyses start as soon as it is written)."""
+    returncode = twin_trial_run.wait("first", SIMULATE_TIMEOUT_S)
+    assert returncode == 0, twin_trial_run.stderr_text("first")
+    return twin_trial_run.out
 
 
 class _Analyses:
-    """`lumenforce analyze` of both videos, started together (the two run side by side, one
-    per core); summary(out) waits for that one only (within ANALYZE_TIMEOUT_S of its start)."""
+    """`lumenforce analyze` of both videos, started together once the trial is written (the
+    two run side by side, one per core); summary(out) waits for that one only (within
+    ANALYZE_TIMEOUT_S of the wait)."""
 
-    def __init__(self, trial) -> None:
-        self.trial = trial
-        self._procs: dict[str, tuple[subprocess.Popen, float]] = {}
-        for out, video in ANALYSES.items():
-            with (trial / f"{out}.stderr").open("w") as stderr:  # a file: no pipe fills up
-                proc = subprocess.Popen([sys.executable, "-m", "lumenforce", "analyze",
-                                         str(trial / video), "--config",
-                                         str(trial / "trial.toml"), "--out", str(trial / out)],
-                                        stdout=subprocess.DEVNULL, stderr=stderr)
-            self._procs[out] = (proc, time.monotonic() + ANALYZE_TIMEOUT_S)
+    def __init__(self, run) -> None:
+        self.run = run
+        self.trial = run.out
 
     def summary(self, out: str) -> dict:
-        proc, deadline = self._procs[out]
-        try:
-            returncode = proc.wait(timeout=max(0.0, deadline - time.monotonic()))
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
-            raise
-        assert returncode == 0, (self.trial / f"{out}.stderr").read_text()
+        returncode = self.run.wait(out, ANALYZE_TIMEOUT_S)
+        assert returncode == 0, self.run.stderr_text(out)
         return json.loads((self.trial / out / "summary.json").read_text())
-
-    def stop(self) -> None:
-        for proc, _ in self._procs.values():
-            if proc.poll() is None:
-                proc.kill()
-            proc.wait()
 
 
 @pytest.fixture(scope="module")
-def analyses(trial):
-    running = _Analyses(trial)
-    yield running
-    running.stop()
+def analyses(trial, twin_trial_run):
+    return _Analyses(twin_trial_run)
 
 
 def _frame_count(path) -> int:

@@ -15,6 +15,7 @@ import schemathesis
 from hypothesis import HealthCheck, given, settings
 from schemathesis.checks import CHECKS, load_all_checks
 
+from lumenforce.core.limits import TARE_S
 from lumenforce.service.app import create_app
 from lumenforce.service.auth import Role
 
@@ -30,9 +31,15 @@ OPERATIONS = sorted((method.upper(), path) for path, ops in SPEC["paths"].items(
 EXAMPLES = int(os.environ.get("LUMENFORCE_FUZZ_EXAMPLES", "10"))  # more: a deeper run
 
 
+# a tare (POST /api/ft/tare, and a trial's start with tare_on_start) averages the sensor for
+# [ft_sensor] tare_s when the request names no duration: the fuzzed service's default is short
+FUZZ_RIG_TARE_S = 0.2
+
+
 @pytest.fixture(scope="module")
 def live_service(tmp_path_factory) -> Iterator[tuple[str, dict[Role, str]]]:
-    runtime = make_runtime(tmp_path_factory.mktemp("fuzz"))
+    runtime = make_runtime(tmp_path_factory.mktemp("fuzz"),
+                           ft_sensor={"tare_s": FUZZ_RIG_TARE_S})
     with served(runtime) as url:
         yield url, {role: runtime.tokens.token(role) for role in Role}
 
@@ -54,13 +61,35 @@ NOT_BY_SCHEMA = {("PUT", "/api/config/guidewire"): {"positive_data_acceptance"},
                  ("PUT", "/api/config/roadmap"): {"positive_data_acceptance"}}
 
 
+# a tare answers once it has averaged the sensor for duration_s (up to TARE_S.hi = 10 s): the
+# fuzzed durations within the allowed range are scaled into [TARE_S.lo, FUZZ_TARE_S] (still
+# valid, still distinct, the lowest bound kept; out-of-range ones are left for the refusal)
+FUZZ_TARE_S = 0.5
+TARE = ("POST", "/api/ft/tare")
+
+
+def _short_tare(case):
+    body = case.body
+    if isinstance(body, dict):
+        duration = body.get("duration_s")
+        if (isinstance(duration, int | float) and not isinstance(duration, bool)
+                and TARE_S.lo <= duration <= TARE_S.hi):
+            scale = (FUZZ_TARE_S - TARE_S.lo) / (TARE_S.hi - TARE_S.lo)
+            body["duration_s"] = min(duration, TARE_S.lo + (duration - TARE_S.lo) * scale)
+    return case
+
+
 @pytest.mark.parametrize(("method", "path"), OPERATIONS, ids=[f"{m} {p}" for m, p in OPERATIONS])
 def test_operation_conforms(method, path, live_service):
     base, tokens = live_service
     schema = schemathesis.openapi.from_dict(SPEC)
     operation = schema[path][method]
 
-    @given(case=operation.as_strategy())
+    strategy = operation.as_strategy()
+    if (method, path) == TARE:
+        strategy = strategy.map(_short_tare)
+
+    @given(case=strategy)
     @settings(max_examples=EXAMPLES, deadline=None, derandomize=True, database=None,
               suppress_health_check=list(HealthCheck))
     def run(case) -> None:

@@ -88,9 +88,11 @@ def test_a_stop_while_the_database_fails_stays_consistent_and_health_recovers(ow
     assert info["status"] == "stopped" and info["frames"] > 0 and info["stopped_at"]
 
 
-def test_a_full_disk_on_upload_is_507_and_nothing_changes(own_service, monkeypatch):
-    runtime, client = own_service.runtime, own_service.client
-    op = own_service.auth("operator")
+# the full disk and the broken download change nothing lasting: they share the module's
+# service (tests/service/api/conftest.py); the database fault has a service of its own
+def test_a_full_disk_on_upload_is_507_and_nothing_changes(service, monkeypatch):
+    runtime, client = service.runtime, service.client
+    op = service.auth("operator")
     before = client.get("/api/config/guidewire", headers=op).json()
 
     def full(self, data):
@@ -105,10 +107,10 @@ def test_a_full_disk_on_upload_is_507_and_nothing_changes(own_service, monkeypat
     assert not list((runtime.data_dir / "guidewires").glob("*.upload"))
 
 
-def test_a_download_that_fails_half_way_is_503_not_a_truncated_200(own_service, monkeypatch):
+def test_a_download_that_fails_half_way_is_503_not_a_truncated_200(service, monkeypatch):
     from lumenforce.service.storage import store
 
-    client, op = own_service.client, own_service.auth("operator")
+    client, op = service.client, service.auth("operator")
     trial = client.post("/api/trials", json={"target": "RSA", "guidewire": "g",
                                              "operator": "o"}, headers=op).json()
 
@@ -119,7 +121,7 @@ def test_a_download_that_fails_half_way_is_503_not_a_truncated_200(own_service, 
 
     monkeypatch.setattr(store, "iter_csv_lines", broken)
     answer = client.get(f"/api/trials/{trial['id']}/frames.csv",
-                        headers=own_service.auth("researcher"))
+                        headers=service.auth("researcher"))
     assert answer.status_code == 503, answer.text
     assert "malformed" in answer.json()["detail"] and "frames.csv" in answer.json()["detail"]
 

@@ -26,14 +26,17 @@ def test_two_services_on_one_postgres_record_at_once(tmp_path):
     downgrade(url, "base")
     with contextlib.ExitStack() as stack:
         clients = {}
+        runtimes = []
         for rig in ("rig-a", "rig-b"):
             runtime = make_runtime(tmp_path / rig, server={"database_url": url, "rig_name": rig},
                                    ft_sensor={"tare_on_start": False})
             client = stack.enter_context(TestClient(create_app(runtime, frontend_dir=None),
                                                     raise_server_exceptions=False))
-            wait_monitoring(runtime)
+            runtimes.append(runtime)
             clients[rig] = (client, *({"Authorization": f"Bearer {runtime.tokens.token(role)}"}
                                       for role in (Role.operator, Role.researcher)))
+        for runtime in runtimes:  # both started: the first warms up while the second starts
+            wait_monitoring(runtime)
         trials = {}
         for rig, (client, op, _) in clients.items():
             trial = client.post("/api/trials", json={"target": "RCCA" if rig == "rig-a" else "LSA",

@@ -9,7 +9,10 @@ from lumenforce.bench.service import run_service_bench
 
 def test_the_service_bench_measures_latency_and_rates():
     lines: list[str] = []
-    result = run_service_bench(lines.append, seconds=1.0, clients=2, repeats=1, warmup_s=1.0)
+    # the wire 20 mm in before the clients measure (the benchmark's 80 mm is 6 s more of
+    # driving at 10 mm/s; it is in the view either way, and driven on towards 200 mm)
+    result = run_service_bench(lines.append, seconds=1.0, clients=2, repeats=1, warmup_s=1.0,
+                               lo_start_mm=20.0)
     assert result["deliveries"] > 0 and math.isfinite(result["p50_ms"])
     # what it measures is for the benchmark; here: that it measures (a loaded CI machine may
     # be slow, and the camera's rate comes from frame times, 30 up to the last bit)
