@@ -22,7 +22,11 @@ from .twin_engine import SimulatorFactory, StepReply, TwinEngine, TwinSpec, slot
 FRAME_SLOTS = 2  # shared-memory frame buffers: the one handed out + the one being drawn
 SHM_PREFIX = "lumenforce_twin_"  # /dev/shm/<prefix><pid>_<hex>
 START_TIMEOUT_S = 60.0  # spawn + imports + walking the wire to its pose
-REPLY_TIMEOUT_S = 5.0  # a frame's step + render takes ~15-30 ms
+# a frame's step + render takes ~15-30 ms, but a hard pose (the wire deep and turned) on a
+# loaded 2-core machine took over 5 s once (CI); the twin is declared failed only after this.
+# It is not what keeps the robot safe meanwhile: with no frame the monitoring watchdog stops
+# it after [safety] monitor_timeout_s (0.5 s)
+REPLY_TIMEOUT_S = 20.0
 
 
 class LocalLink:
