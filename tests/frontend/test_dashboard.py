@@ -461,7 +461,7 @@ def test_a_stopped_trial_replays_its_overlay_images_and_chart(dashboard, service
     scrub.focus()
     page.keyboard.press("End")  # the slider to the last frame
     last = replay["frames"][-1]["frame"]
-    deadline = time.monotonic() + 10.0
+    deadline = time.monotonic() + 30.0  # a loaded CI machine's browser took over 10 s once
     while panel.get_attribute("data-frame") != str(last):
         assert time.monotonic() < deadline, panel.get_attribute("data-frame")
         page.wait_for_timeout(50)  # polling with a deadline

@@ -128,7 +128,11 @@ def test_a_frozen_analysis_process_is_caught_by_the_watchdog(tmp_path):
 
     from ..api.conftest import make_runtime, wait_monitoring
 
-    runtime = make_runtime(tmp_path, live={"analysis": "process"})
+    # a 3 s monitoring timeout: on a loaded machine the process's first frames come late
+    # enough for the default 0.5 s to refuse the jog below (the watchdog doing its job; its
+    # timing has tests of its own); a frozen worker is caught all the same
+    runtime = make_runtime(tmp_path, live={"analysis": "process"},
+                           safety={"monitor_timeout_s": 3.0})
     with TestClient(create_app(runtime, frontend_dir=None)) as client:
         wait_monitoring(runtime)
         op = {"Authorization": f"Bearer {runtime.tokens.token('operator')}"}
