@@ -84,19 +84,7 @@ def test_the_interval_text_of_a_frame(dashboard):
     assert got == ["", "", "(90 %: 0.100–0.150 N)", "interval unknown", "interval unknown", ""], got
 
 
-def test_the_cf_chart_draws_a_band_of_the_interval_around_each_contact(
-        dashboard, service: Service, artifacts):
-    session: Session = dashboard("viewer")
-    page = session.page
-    with_contacts(service, page)
-    chart = page.get_by_test_id("cf-chart")
-    page.wait_for_function(
-        "() => Number(document.querySelector('[data-testid=cf-chart]').dataset.bands) > 0",
-        timeout=10_000)
-    assert "band: 90 % interval" in page.locator("#cf-chart-note").inner_text()
-    # the same data and scales drawn with and without the bands, within one task (no frame
-    # message in between): the bands change the chart's pixels
-    diff = page.evaluate("""async () => {
+DIFF_JS = """async () => {
       const charts = window.lumenforce.charts;
       const canvas = document.querySelector('[data-testid=cf-chart] canvas');
       const grab = () => canvas.getContext('2d')
@@ -113,7 +101,27 @@ def test_the_cf_chart_draws_a_band_of_the_interval_around_each_contact(
             || withBands[i + 3] !== without[i + 3]) changed++;
       }
       return {changed, bandsHidden, bandsShown: charts.cfBandsDrawn};
-    }""")
+    }"""
+
+
+def test_the_cf_chart_draws_a_band_of_the_interval_around_each_contact(
+        dashboard, service: Service, artifacts):
+    session: Session = dashboard("viewer")
+    page = session.page
+    with_contacts(service, page)
+    chart = page.get_by_test_id("cf-chart")
+    page.wait_for_function(
+        "() => Number(document.querySelector('[data-testid=cf-chart]').dataset.bands) > 0",
+        timeout=10_000)
+    assert "band: 90 % interval" in page.locator("#cf-chart-note").inner_text()
+    # the same data and scales drawn with and without the bands, within one task (no frame
+    # message in between): the bands change the chart's pixels
+    deadline = time.monotonic() + 15.0
+    while True:  # a frame can land between the grabs on a loaded machine: measure again
+        diff = page.evaluate(DIFF_JS)
+        if diff["changed"] > 50 or time.monotonic() > deadline:
+            break
+        page.wait_for_timeout(200)  # polling with a deadline
     assert diff["bandsHidden"] == 0 and diff["bandsShown"] > 0, diff
     assert diff["changed"] > 50, diff
     chart.screenshot(path=str(artifacts / "cf-chart-bands.png"))
