@@ -44,11 +44,15 @@ def problem_for(case: BeamCase, model: BeamModel) -> Problem:
         loads[3 * j] += fx
         loads[3 * j + 1] += fy
     nodes = np.array([model.node_index(s) for s in case.prescribed[:, 0]], dtype=int)
+    return Problem(model, loads, nodes, case.prescribed[:, 1:3].copy(), walls_of(case))
+
+
+def walls_of(case: BeamCase) -> tuple[WallContact, ...]:
+    """The case's wall contacts as the solver takes them."""
     held = (case.contact_held if len(case.contact_held) == len(case.contacts)
             else np.zeros(len(case.contacts), bool))
-    contacts = tuple(WallContact(np.array(row[1:3]), np.array(row[3:5]), float(row[0]),
-                                 bool(h)) for row, h in zip(case.contacts, held, strict=True))
-    return Problem(model, loads, nodes, case.prescribed[:, 1:3].copy(), contacts)
+    return tuple(WallContact(np.array(row[1:3]), np.array(row[3:5]), float(row[0]), bool(h))
+                 for row, h in zip(case.contacts, held, strict=True))
 
 
 def solve_parsed(case: BeamCase, *, start: str = "auto", settings: NewtonSettings | None = None,
@@ -266,7 +270,7 @@ def resolve_near(case: BeamCase, result: BeamResult, variants: list[BeamCase],
         for variant in variants:
             try:
                 lam_v = solver.linear_multipliers(xy, psi, lam, result.contact_s_mm,
-                                                  problem_for(variant, model).contacts)
+                                                  walls_of(variant))
             except ConvergenceError:
                 out.append(None)
                 continue
