@@ -4,7 +4,8 @@ frames.csv, summary.json, plots and an optional overlay video."""
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -14,23 +15,91 @@ from lumenforce.io.trial_files import CONTACT_COLUMNS, FRAME_COLUMNS, WITH_FORCE
 
 from ..core.calibration import Calibration
 from ..errors import LumenForceError
-from .config import load_trial_config
+from .config import TrialConfig, load_trial_config
 from .outputs import write_summary
 from .overlay import OverlayWriter
 from .pipeline import FrameAnalyzer, FrameResult, build_analyzer
-from .telemetry import load_robot_track
-from .video import FrameSizeError, VideoError, open_frames, read_image_gray
+from .telemetry import RobotTrack, load_robot_track
+from .video import FrameSizeError, FrameSource, VideoError, open_frames, read_image_gray
 
 
 class AnalysisError(LumenForceError):
     """The trial cannot be analysed (bad input); rows already written stay on disk."""
 
 
-def analyze_video(video: Path, config_path: Path, out_dir: Path, overlay: Path | None = None,
-                  fps: float | None = None, progress: Callable[[int, int | None], None] | None
-                  = None, warn: Callable[[str], None] = print) -> dict[str, Any]:
-    """Analyse every frame; returns the summary. Raises LumenForceError for bad input."""
-    config = load_trial_config(config_path)
+PER_FRAME_KEYS = ("t_s", "max_f_N", "length_mm", "deflection_mm", "shape_rmse_mm",
+                  "shape_maxe_mm")
+"""The per-frame figures summary.json is computed from (FrameResult attributes)."""
+
+
+@dataclass
+class TrialSetup:
+    """What analysing a trial's frames needs: its config, frames, analyzer and robot track."""
+
+    config: TrialConfig
+    frames: FrameSource
+    analyzer: FrameAnalyzer
+    track: RobotTrack | None
+    video: Path
+
+
+@dataclass
+class TrialTally:
+    """The analysed frames of a trial (or of a run of its frames), in order: their frames.csv
+    and contacts.csv rows, the per-frame figures of the summary and the statuses."""
+
+    frame_rows: list[dict[str, Any]] = field(default_factory=list)
+    contact_rows: list[dict[str, Any]] = field(default_factory=list)
+    per_frame: dict[str, list[float]] = field(
+        default_factory=lambda: {k: [] for k in PER_FRAME_KEYS})
+    statuses: list[str] = field(default_factory=list)
+
+    def add(self, result: FrameResult) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+        """Keep one frame; returns its frames.csv row and contacts.csv rows."""
+        row, contacts = result.frame_row(), result.contact_rows()
+        self.frame_rows.append(row)
+        self.contact_rows.extend(contacts)
+        for key in PER_FRAME_KEYS:
+            self.per_frame[key].append(getattr(result, key))
+        self.statuses.append(result.status)
+        return row, contacts
+
+    def extend(self, other: TrialTally) -> None:
+        """Append the frames of `other` (the next run of frames)."""
+        self.frame_rows.extend(other.frame_rows)
+        self.contact_rows.extend(other.contact_rows)
+        for key in PER_FRAME_KEYS:
+            self.per_frame[key].extend(other.per_frame[key])
+        self.statuses.extend(other.statuses)
+
+    @property
+    def frames(self) -> int:
+        return len(self.statuses)
+
+    def write_results(self, out_dir: Path, fps: float, extra: dict[str, Any],
+                      boundary_mm: np.ndarray) -> dict[str, Any]:
+        """summary.json and the plots of these frames into out_dir; returns the summary."""
+        p = self.per_frame
+        summary = write_summary(out_dir / "summary.json", p["t_s"], p["max_f_N"],
+                                p["length_mm"], p["deflection_mm"], p["shape_rmse_mm"],
+                                p["shape_maxe_mm"], fps, extra, self.statuses)
+        _plots(out_dir, self.contact_rows, boundary_mm)
+        return summary
+
+    def write_csvs(self, out_dir: Path) -> None:
+        """frames.csv and contacts.csv of these frames into out_dir."""
+        with CsvLog(out_dir / "contacts.csv", CONTACT_COLUMNS) as contacts_log, \
+                CsvLog(out_dir / "frames.csv", FRAME_COLUMNS) as frames_log:
+            for row in self.frame_rows:
+                frames_log.write(row)
+            for row in self.contact_rows:
+                contacts_log.write(row)
+
+
+def prepare_trial(video: Path, config: TrialConfig, fps: float | None = None,
+                  warn: Callable[[str], None] = print) -> TrialSetup:
+    """Open the frames and build the analyzer of a trial; raises LumenForceError for bad
+    input (what `analyze` and each `batch` chunk start with)."""
     frames = open_frames(video, fps)
     if frames.fps_assumed:
         warn(f"{video}: no frame rate known, assuming {frames.fps:g} fps (use --fps)")
@@ -51,6 +120,43 @@ def analyze_video(video: Path, config_path: Path, out_dir: Path, overlay: Path |
         warn(f"roadmap {roadmap_source} shows a wire ({int((analyzer.roadmap_wire > 0).sum())}"
              " px): its outline is left out of the vessel boundary, and walls it touches there "
              "are not seen; give an empty-vessel image as [segmentation] roadmap")
+    return TrialSetup(config, frames, analyzer, track, Path(video))
+
+
+def analyzed_frames(setup: TrialSetup, start: int = 0, stop: int | None = None
+                    ) -> Iterator[tuple[np.ndarray, FrameResult]]:
+    """(gray, result) of frames start..stop-1 (to the end with None), analysed in order; a
+    frame that cannot be read ends it with AnalysisError or VideoError."""
+    frames, analyzer, track = setup.frames, setup.analyzer, setup.track
+    iterator = frames.frames_from(start)
+    index = start
+    while stop is None or index < stop:
+        try:
+            index, t_s, gray = next(iterator)
+        except StopIteration:
+            return
+        except FrameSizeError as exc:
+            raise AnalysisError(f"{exc} (the roadmap is {frames.size[1]}x{frames.size[0]} px)"
+                                ) from None
+        yield gray, analyzer.analyze(gray, index, t_s, None if track is None
+                                     else track.rotation_at(t_s))
+        index += 1
+
+
+def decoding_extra(video: Path, declared: int | None, decoded: int, failed: bool,
+                   warn: Callable[[str], None]) -> dict[str, Any]:
+    """summary.json's frames_declared, frames_decoded (and truncated, with a warning, where
+    the file declared more frames than could be decoded)."""
+    extra: dict[str, Any] = {"frames_declared": declared, "frames_decoded": decoded}
+    if declared is not None and decoded < declared and not failed:
+        warn(f"{video}: only {decoded} of the {declared} frames the file declares could be "
+             "decoded (a truncated or damaged video): the trial's end is missing")
+        extra["truncated"] = True
+    return extra
+
+
+def make_out_dir(out_dir: Path) -> None:
+    """Create the output folder (AnalysisError naming it if it cannot be)."""
     if out_dir.exists() and not out_dir.is_dir():
         raise AnalysisError(f"--out {out_dir}: exists and is not a folder")
     try:
@@ -58,59 +164,37 @@ def analyze_video(video: Path, config_path: Path, out_dir: Path, overlay: Path |
     except OSError as exc:
         raise AnalysisError(f"--out {out_dir}: cannot be created ({exc.strerror or exc})"
                             ) from None
-    per_frame: dict[str, list[float]] = {k: [] for k in (
-        "t_s", "max_f_N", "length_mm", "deflection_mm", "shape_rmse_mm", "shape_maxe_mm")}
-    statuses: list[str] = []
-    contact_rows: list[dict[str, Any]] = []
+
+
+def analyze_video(video: Path, config_path: Path, out_dir: Path, overlay: Path | None = None,
+                  fps: float | None = None, progress: Callable[[int, int | None], None] | None
+                  = None, warn: Callable[[str], None] = print) -> dict[str, Any]:
+    """Analyse every frame; returns the summary. Raises LumenForceError for bad input."""
+    setup = prepare_trial(video, load_trial_config(config_path), fps, warn)
+    frames, analyzer = setup.frames, setup.analyzer
+    make_out_dir(out_dir)
+    tally = TrialTally()
     writer = OverlayWriter(overlay, frames.fps, frames.size) if overlay is not None else None
     failure: Exception | None = None
+    # rows are written as frames are analysed: what is done survives a later failure
     with CsvLog(out_dir / "contacts.csv", CONTACT_COLUMNS) as contacts_log, \
             CsvLog(out_dir / "frames.csv", FRAME_COLUMNS) as frames_log:
-        iterator = iter(frames)
-        count = 0
-        while True:
-            try:
-                index, t_s, gray = next(iterator)
-            except StopIteration:
-                break
-            except FrameSizeError as exc:
-                failure = AnalysisError(f"{exc} (the roadmap is {frames.size[1]}x"
-                                        f"{frames.size[0]} px)")
-                break
-            except VideoError as exc:
-                failure = exc
-                break
-            result = analyzer.analyze(gray, index, t_s, None if track is None
-                                      else track.rotation_at(t_s))
-            frames_log.write(result.frame_row())
-            for row in result.contact_rows():
-                contacts_log.write(row)
-                contact_rows.append(row)
-            for key, value in (("t_s", t_s), ("max_f_N", result.max_f_N),
-                               ("length_mm", result.length_mm),
-                               ("deflection_mm", result.deflection_mm),
-                               ("shape_rmse_mm", result.shape_rmse_mm),
-                               ("shape_maxe_mm", result.shape_maxe_mm)):
-                per_frame[key].append(value)
-            statuses.append(result.status)
-            if writer is not None:
-                _draw(writer, gray, result, analyzer)
-            count += 1
-            if progress is not None:
-                progress(count, frames.frame_count)
+        try:
+            for gray, result in analyzed_frames(setup):
+                row, contacts = tally.add(result)
+                frames_log.write(row)
+                for contact in contacts:
+                    contacts_log.write(contact)
+                if writer is not None:
+                    _draw(writer, gray, result, analyzer)
+                if progress is not None:
+                    progress(tally.frames, frames.frame_count)
+        except (AnalysisError, VideoError) as exc:  # a frame of another size, or unreadable
+            failure = exc
     if writer is not None:
         writer.close()
-    declared = frames.frame_count
-    extra: dict[str, Any] = {"frames_declared": declared, "frames_decoded": count}
-    if declared is not None and count < declared and failure is None:
-        warn(f"{video}: only {count} of the {declared} frames the file declares could be "
-             "decoded (a truncated or damaged video): the trial's end is missing")
-        extra["truncated"] = True
-    summary = write_summary(out_dir / "summary.json", per_frame["t_s"], per_frame["max_f_N"],
-                            per_frame["length_mm"], per_frame["deflection_mm"],
-                            per_frame["shape_rmse_mm"], per_frame["shape_maxe_mm"], frames.fps,
-                            extra, statuses)
-    _plots(out_dir, contact_rows, analyzer)
+    extra = decoding_extra(video, frames.frame_count, tally.frames, failure is not None, warn)
+    summary = tally.write_results(out_dir, frames.fps, extra, analyzer.boundary_mm)
     if failure is not None:
         raise failure
     return summary
@@ -139,8 +223,8 @@ def _mm_vector_to_px(calibration: Calibration, point_px: np.ndarray, vector: tup
     return np.linalg.solve(jacobian, np.asarray(vector, dtype=float))
 
 
-def _plots(out_dir: Path, contact_rows: list[dict[str, Any]], analyzer: FrameAnalyzer) -> None:
+def _plots(out_dir: Path, contact_rows: list[dict[str, Any]], boundary_mm: np.ndarray) -> None:
     from .plots import plot_cf_map, plot_cf_tracks
 
     plot_cf_tracks(out_dir / "cf_tracks.png", contact_rows)
-    plot_cf_map(out_dir / "cf_map.png", contact_rows, analyzer.boundary_mm)
+    plot_cf_map(out_dir / "cf_map.png", contact_rows, boundary_mm)

@@ -137,9 +137,9 @@ class FrameSource:
             return FrameSizeError(str(self.path), index, self.size, gray.shape)
         return index, index / self.fps, gray
 
-    def _iter_files(self) -> Iterator[_Item]:
+    def _iter_files(self, start: int) -> Iterator[_Item]:
         assert self._files is not None
-        for index, file in enumerate(self._files):
+        for index, file in enumerate(self._files[start:], start):
             try:
                 frame = read_image_gray(file, f"frame {index}")
             except VideoError as exc:
@@ -147,10 +147,16 @@ class FrameSource:
                 continue
             yield self._check(index, frame)
 
-    def _iter_video(self) -> Iterator[_Item]:
+    def _iter_video(self, start: int) -> Iterator[_Item]:
         cap = self._capture()
         try:
+            # frames before `start` are decoded and dropped (grab, no colour conversion):
+            # exact where a container's seek lands on a keyframe's neighbour instead
             index = 0
+            while index < start:
+                if not cap.grab():
+                    return
+                index += 1
             while True:
                 ok, bgr = cap.read()
                 if not ok or bgr is None:
@@ -161,7 +167,14 @@ class FrameSource:
             cap.release()
 
     def __iter__(self) -> Iterator[Frame]:
-        return _Resumable(self._iter_files() if self._files is not None else self._iter_video())
+        return self.frames_from(0)
+
+    def frames_from(self, start: int) -> Iterator[Frame]:
+        """The frames from index `start` on (indices and times as from frame 0)."""
+        if start < 0:
+            raise ValueError(f"start frame must be >= 0, got {start}")
+        return _Resumable(self._iter_files(start) if self._files is not None
+                          else self._iter_video(start))
 
     def __len__(self) -> int:
         """Known frame count (a video's may be the container's estimate); TypeError if None."""
