@@ -9,7 +9,7 @@ import lumenforce
 ROOT = Path(lumenforce.__file__).parent
 # lowest first; a module may import from its own layer's package and from lower layers
 LAYERS = ("errors", "core", "bounds", "values", "clock", "workers", "io", "devices", "sim",
-          "analysis", "service", "bench", "cli")
+          "analysis", "service", "batch", "bench", "cli")
 TOP_LEVEL = {"__init__", "__main__"}
 
 

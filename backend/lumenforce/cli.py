@@ -134,6 +134,40 @@ def analyze(
 
 
 @app.command()
+def batch(
+    study: Annotated[Path, typer.Argument(metavar="STUDY.toml",
+                                          help="The study: its trials and the overrides "
+                                          "applied to all.")],
+    out: Annotated[Path, typer.Option("--out", metavar="DIR",
+                                      help="Output folder: DIR/<trial>/ as analyze writes it, "
+                                      "DIR/study/ the report.")],
+    scheduler: Annotated[str | None, typer.Option(metavar="tcp://host:8786",
+                                                  help="An existing Dask scheduler (default: "
+                                                  "a local cluster).")] = None,
+    workers: Annotated[int | None, typer.Option(metavar="N", help="Local cluster's worker "
+                                                "processes (default: one per core).")] = None,
+) -> None:
+    """Re-analyse a study's trials on Dask, with a study report.
+
+    Trials (long ones in chunks) run in parallel; a rerun does only what is missing; a
+    failed trial is reported and the others go on (exit 1 if any failed)."""
+    from .batch.runner import run_study
+
+    if scheduler is not None and workers is not None:
+        raise UsageFailure("--workers sizes the local cluster; with --scheduler the cluster "
+                           "has its own workers")
+    run = run_study(study, out, scheduler, workers, echo=lambda m: typer.echo(m, err=True))
+    done = len(run.outcomes) - len(run.failed)
+    typer.echo(f"{done} of {len(run.outcomes)} trials done"
+               + (f", {len(run.failed)} failed" if run.failed else "")
+               + f"; {run.computed_chunks} chunks analysed, {run.kept_chunks} kept and "
+               f"{len(run.finished_before)} trials finished by an earlier run -> "
+               f"{out / 'study' / 'index.html'}", err=True)
+    if run.failed:
+        raise typer.Exit(1)
+
+
+@app.command()
 def calibrate(
     images: Annotated[list[Path], typer.Argument(metavar="IMAGES...",
                                                  help="Checkerboard images.")],

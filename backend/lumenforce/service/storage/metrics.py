@@ -16,6 +16,13 @@ import numpy as np
 from lumenforce.analysis.outputs import summarize
 from lumenforce.values import finite_or_none
 
+SUMMARY_METRICS = ("frames", "duration_s", "max_cf_N", "mean_cf_N", "cf_time_integral_Ns",
+                   "resultant_max_N", "resultant_mean_N", "resultant_integral_Ns",
+                   "max_length_mm", "mean_length_mm", "mean_deflection_mm", "shape_rmse_mm",
+                   "shape_maxe_mm", "consistency_mean_N", "consistency_max_N")
+"""The numeric metrics of a trial summary that a report by target averages (Table I: CF and
+shape; Table II: the F/T resultant; the estimate-sensor consistency)."""
+
 
 def _floats(values: Sequence[float | None] | np.ndarray) -> np.ndarray:
     return np.array([np.nan if v is None else v for v in values], dtype=float).reshape(-1)

@@ -31,15 +31,16 @@ from lumenforce.service.messages import cf_map_message
 
 from .errors import StorageError, TrialNotFound, TrialStateError, TrialValueError
 from .export import CSV_TABLES, iter_csv_lines
-from .metrics import consistency_metrics, frame_metrics, resultant_metrics, target_report
+from .metrics import (
+    SUMMARY_METRICS,
+    consistency_metrics,
+    frame_metrics,
+    resultant_metrics,
+    target_report,
+)
 from .models import ContactRecord, FrameRecord, ImageRecord, ResultantRecord, Trial
 
 TEXT_LIMITS = {"guidewire": 200, "operator": 200, "notes": 10_000}
-SUMMARY_METRICS = ("frames", "duration_s", "max_cf_N", "mean_cf_N", "cf_time_integral_Ns",
-                   "resultant_max_N", "resultant_mean_N", "resultant_integral_Ns",
-                   "max_length_mm", "mean_length_mm", "mean_deflection_mm", "shape_rmse_mm",
-                   "shape_maxe_mm", "consistency_mean_N", "consistency_max_N")
-"""The numeric metrics of a trial summary that report_by_target averages."""
 REPORTED_STATUSES = ("stopped", "interrupted")
 REPLAY_PAGE_MAX = 2000
 """The most frames one page of a replay holds (~4.3 kB a frame with its overlay on the twin)."""
