@@ -448,6 +448,31 @@ def bench_intervals(
     run_interval_bench(draws, echo=typer.echo)
 
 
+@bench_app.command("batch")
+def bench_batch(
+    workers: Annotated[int | None, typer.Option(help="Most local workers (default: one per "
+                                                "core); 1 and this many are measured.")
+                       ] = None,
+    trials: Annotated[int, typer.Option(min=1, help="Copies of the twin trial in the study.")
+                      ] = 4,
+    chunk_frames: Annotated[int, typer.Option("--chunk-frames", min=1,
+                                              help="Chunk length for the chunking part.")
+                            ] = 100,
+    warmup_frames: Annotated[int, typer.Option("--warmup-frames", min=0,
+                                               help="Warm-up frames before each border.")
+                             ] = 30,
+    twin_dir: Annotated[Path | None, typer.Option("--twin-dir", metavar="DIR",
+                                                  help="Keep the simulated twin trial here "
+                                                  "(reused when there).")] = None,
+) -> None:
+    """Batch scaling on a local Dask cluster against one process, and chunking's cost.
+
+    frames/s of 1..N workers, speed-up and efficiency; chunked against one pass."""
+    from .bench.batch import run_batch_bench
+
+    run_batch_bench(workers, trials, chunk_frames, warmup_frames, twin_dir, echo=typer.echo)
+
+
 @bench_app.command("convergence")
 def bench_convergence() -> None:
     """Inverse reactions vs element count.

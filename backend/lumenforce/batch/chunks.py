@@ -150,6 +150,7 @@ def stitch(results: list[ChunkResult]) -> tuple[TrialTally, str | None]:
         next_id = max([next_id, *(r["contact_id"] + 1 for r in rows)])
         if result.failure is not None:
             return whole, result.failure
-        if result.chunk.stop is not None and tally.frames < result.chunk.frames:
+        expected = result.chunk.frames
+        if expected is not None and tally.frames < expected:
             break  # the frames ended early (a video declaring more than it holds)
     return whole, None

@@ -165,7 +165,7 @@ def load_study(path: str | Path) -> Study:
     except ValidationError as exc:
         raise StudyError(str(path), *describe_validation_error(exc)) from None
     folder = path.resolve().parent
-    names = []
+    names: list[str] = []
     for k, entry in enumerate(parsed.trial):
         name = entry.name or _default_name(entry)
         if not _NAME.fullmatch(name) or name == REPORT_FOLDER:
@@ -240,7 +240,7 @@ def resolve_trial(study: Study, k: int) -> StudyTrial:
                                     and profile not in ALIASES else profile)
     resultant = (study.folder / Path(entry.resultant).expanduser()).resolve() \
         if entry.resultant else _beside(source, "resultant.csv")
-    if entry.resultant and not resultant.is_file():
+    if entry.resultant and (resultant is None or not resultant.is_file()):
         raise LumenForceError(f"{name}: resultant {resultant}: no such file")
     return StudyTrial(name, source, data, config_dir, config_source, entry.fps, trial.target,
                       guidewire, resultant)
