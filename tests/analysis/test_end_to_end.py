@@ -12,29 +12,13 @@ import numpy as np
 import pytest
 
 from lumenforce.analysis.run import analyze_video
-from lumenforce.io.trial_files import trial_toml
 from lumenforce.sim.load_scenes import SEPARATED_SPECS
-from lumenforce.sim.render import RenderStyle, render_frame, render_roadmap
+from lumenforce.sim.render import RenderStyle, render_frame
 from lumenforce.sim.scene import image_scene
 
+from ..support.rendered_trial import write_trial
+
 FRAMES = 4
-
-
-def write_trial(folder: Path, scene, frames: int = FRAMES, seed: int = 0,
-                contact: str = "wall") -> tuple[Path, Path]:
-    """PNG frames, an empty-vessel roadmap and a trial.toml for the scene."""
-    style = RenderStyle(size_px=scene.size_px)
-    rng = np.random.default_rng(seed)
-    video = folder / "frames"
-    video.mkdir(parents=True)
-    for k in range(frames):
-        cv2.imwrite(str(video / f"frame_{k:04d}.png"),
-                    render_frame(scene.wire_px, list(scene.walls_px), style, rng))
-    cv2.imwrite(str(folder / "roadmap.png"), render_roadmap(list(scene.walls_px), style, rng))
-    config = folder / "trial.toml"
-    config.write_text(trial_toml(scene.mm_per_px, tuple(scene.base_px), "stiff-035",
-                                 roadmap="roadmap.png", contact=contact))
-    return video, config
 
 
 def read_csv(path: Path) -> list[dict[str, str]]:
@@ -65,7 +49,7 @@ def match_errors(rows, truth, tolerance_mm=3.0):
 @pytest.mark.parametrize("spec", SEPARATED_SPECS, ids=lambda spec: f"{len(spec)}-contacts")
 def test_forces_from_rendered_frames_match_the_loads(tmp_path, spec):
     scene = image_scene(spec)
-    video, config = write_trial(tmp_path, scene)
+    video, config = write_trial(tmp_path, scene, frames=FRAMES)
     summary = analyze_video(video, config, tmp_path / "out", fps=30.0, warn=lambda m: None)
     frames = read_csv(tmp_path / "out" / "frames.csv")
     assert [f["status"] for f in frames] == ["ok"] * FRAMES

@@ -11,28 +11,17 @@ from typing import Any
 import cv2
 import numpy as np
 
-from lumenforce.io.trial_files import trial_toml
 from lumenforce.sim.load_scenes import SEPARATED_SPECS
-from lumenforce.sim.render import RenderStyle, render_frame, render_roadmap
 from lumenforce.sim.scene import image_scene
+
+from ..support.rendered_trial import write_trial
 
 
 def render_trial(folder: Path, scene_index: int, frames: int, seed: int = 0,
                  profile: str = "stiff-035") -> tuple[Path, Path]:
-    """(PNG folder, trial.toml) of a rendered scene, each frame with its own sensor noise."""
+    """(PNG folder, trial.toml) of a rendered scene of SEPARATED_SPECS."""
     scene = image_scene(SEPARATED_SPECS[scene_index % len(SEPARATED_SPECS)])
-    style = RenderStyle(size_px=scene.size_px)
-    rng = np.random.default_rng(seed)
-    video = folder / "frames"
-    video.mkdir(parents=True)
-    for k in range(frames):
-        cv2.imwrite(str(video / f"frame_{k:04d}.png"),
-                    render_frame(scene.wire_px, list(scene.walls_px), style, rng))
-    cv2.imwrite(str(folder / "roadmap.png"), render_roadmap(list(scene.walls_px), style, rng))
-    config = folder / "trial.toml"
-    config.write_text(trial_toml(scene.mm_per_px, tuple(scene.base_px), profile,
-                                 roadmap="roadmap.png"))
-    return video, config
+    return write_trial(folder, scene, frames, seed, profile=profile)
 
 
 def _toml_value(value: Any) -> str:
