@@ -156,7 +156,12 @@ def batch(
     if scheduler is not None and workers is not None:
         raise UsageFailure("--workers sizes the local cluster; with --scheduler the cluster "
                            "has its own workers")
-    run = run_study(study, out, scheduler, workers, echo=lambda m: typer.echo(m, err=True))
+    try:
+        run = run_study(study, out, scheduler, workers, echo=lambda m: typer.echo(m, err=True))
+    except KeyboardInterrupt:
+        typer.echo(f"interrupted: the chunks and trials finished so far are kept in {out}; "
+                   "the same command goes on from there", err=True)
+        raise typer.Exit(130) from None
     done = len(run.outcomes) - len(run.failed)
     typer.echo(f"{done} of {len(run.outcomes)} trials done"
                + (f", {len(run.failed)} failed" if run.failed else "")

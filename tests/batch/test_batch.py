@@ -241,3 +241,34 @@ def test_an_unusable_study_file_names_the_key(tmp_path, text, key, reason):
     if key is not None:
         assert caught.value.key == key
     assert reason in str(caught.value)
+
+
+class _Cluster:
+    """A client's stand-in that answers client.run with given per-worker versions."""
+
+    def __init__(self, versions: dict[str, str | None]) -> None:
+        self.versions = versions
+        self.scheduler = type("Scheduler", (), {"address": "tcp://head:8786"})()
+
+    def run(self, function):
+        assert function() is not None  # it finds this LumenForce here
+        return self.versions
+
+
+def test_workers_of_another_lumenforce_are_refused_by_name():
+    from lumenforce import __version__
+    from lumenforce.batch.runner import BatchError, check_workers
+
+    check_workers(_Cluster({"tcp://a:1": __version__, "tcp://b:1": __version__}))
+    with pytest.raises(BatchError, match=r"tcp://b:1 \(no lumenforce\), tcp://c:1 \(0\.0\.1\)"):
+        check_workers(_Cluster({"tcp://a:1": __version__, "tcp://b:1": None,
+                                "tcp://c:1": "0.0.1"}))
+    with pytest.raises(BatchError, match="tcp://head:8786 has no workers"):
+        check_workers(_Cluster({}))
+
+
+def test_known_targets_are_spelled_as_the_service_spells_them():
+    from lumenforce.batch.study import target_label
+
+    assert [target_label(t) for t in ("rcca", " Lsa ", "aorta", None, "")] == [
+        "RCCA", "LSA", "aorta", "unknown", "unknown"]

@@ -139,7 +139,7 @@ def test_pngs_html_and_no_temporary_files(report):
     assert "<script>" not in page and "&lt;script&gt;alert(&#x27;x&#x27;)&lt;/script&gt;" in page
     assert "<title>Carotid &lt;study&gt;</title>" in page
     assert 'src="by_target.png"' in page and 'src="by_guidewire.png"' in page
-    assert 'href="../t1/summary.json"' in page and "max cf [N]" in page
+    assert 'href="../t1/summary.json"' in page and "max CF [N]" in page
     assert "6 trials: 5 done, 1 failed" in page
     assert "http://" not in page and "https://" not in page  # self-contained
 

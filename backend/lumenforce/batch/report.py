@@ -178,9 +178,10 @@ def _csv(columns: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
 
 
 def _label(key: str) -> str:
-    """"max_cf_N" -> "max cf [N]": the unit at the end of a metric's name in brackets."""
+    """"max_cf_N" -> "max CF [N]": the unit at the end of a metric's name in brackets."""
     name, _, unit = key.rpartition("_")
-    return f"{name.replace('_', ' ')} [{UNITS[unit]}]" if name and unit in UNITS else key
+    words = " ".join(w.upper() if w in ("cf", "rmse") else w for w in name.split("_"))
+    return f"{words} [{UNITS[unit]}]" if name and unit in UNITS else key
 
 
 def _plot(groups: Sequence[dict[str, Any]], by: str, keys: Sequence[str]) -> bytes:

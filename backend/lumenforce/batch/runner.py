@@ -23,7 +23,7 @@ from ..errors import LumenForceError
 from .chunks import PROGRESS_TOPIC, Chunk, plan_chunks
 from .report import TrialOutcome, write_study_report
 from .state import fingerprint, read_json, read_pickle, trial_state_dir, write_json
-from .study import REPORT_FOLDER, Study, StudyTrial, load_study, resolve_trial
+from .study import REPORT_FOLDER, Study, StudyTrial, load_study, resolve_trial, target_label
 from .tasks import DONE_FILE, PLAN_FILE, chunk_file, finish_trial, run_chunk
 
 
@@ -97,7 +97,30 @@ def _kept(state: Path, chunk: Chunk) -> bool:
 
 
 def _failed(name: str, target: str | None, guidewire: str | None, error: str) -> TrialOutcome:
-    return TrialOutcome(name, target or "unknown", guidewire or "unknown", "failed", error)
+    return TrialOutcome(name, target_label(target), guidewire or "unknown", "failed", error)
+
+
+def check_workers(client: Any) -> None:
+    """Every worker runs this LumenForce version: results depend on it (BatchError naming the
+    workers that do not, or a cluster without workers)."""
+    from .. import __version__
+
+    def version() -> str | None:  # a nested function: pickled by value, runs without us
+        try:
+            import lumenforce
+        except ImportError:
+            return None
+        return str(lumenforce.__version__)
+
+    versions = client.run(version)
+    if not versions:
+        raise BatchError(f"the cluster at {client.scheduler.address} has no workers")
+    other = {w: v for w, v in versions.items() if v != __version__}
+    if other:
+        shown = ", ".join(f"{w} ({'no lumenforce' if v is None else v})"
+                          for w, v in sorted(other.items()))
+        raise BatchError(f"workers without LumenForce {__version__}: {shown}; install the "
+                         "same version on every worker")
 
 
 def _client(scheduler: str | None, workers: int | None, stack: ExitStack) -> Any:
@@ -148,6 +171,7 @@ def run_study(study_path: str | Path, out_dir: str | Path, scheduler: str | None
     if plans:
         with ExitStack() as stack:
             client = _client(scheduler, workers, stack)
+            check_workers(client)
             run.dashboard_link = client.dashboard_link
             echo(f"Dask dashboard: {client.dashboard_link}")
             outcomes.update(_run_plans(client, plans, out, run, echo, show_progress, study))

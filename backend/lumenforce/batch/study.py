@@ -47,6 +47,7 @@ from ..bounds import Within
 from ..core import limits
 from ..core.profiles import ALIASES, PROFILES
 from ..errors import LumenForceError
+from ..service.config import TARGETS
 
 OVERRIDABLE = ("guidewire", "segmentation", "model")
 """The TRIAL.toml sections a study may override for all its trials."""
@@ -233,7 +234,7 @@ def resolve_trial(study: Study, k: int) -> StudyTrial:
             raise TrialConfigError(config_source, section, "must be a table [section]")
         table.update(copy.deepcopy(values))
     trial = StudyTrial(name, source, data, config_dir, config_source, entry.fps,
-                       entry.target or labels.get("target") or "unknown", "", None)
+                       target_label(entry.target or labels.get("target")), "", None)
     config = trial.load_config()  # raises for an unusable config, naming the key
     profile = config.guidewire.profile
     guidewire = entry.guidewire or (Path(profile).stem if profile not in PROFILES
@@ -244,6 +245,15 @@ def resolve_trial(study: Study, k: int) -> StudyTrial:
         raise LumenForceError(f"{name}: resultant {resultant}: no such file")
     return StudyTrial(name, source, data, config_dir, config_source, entry.fps, trial.target,
                       guidewire, resultant)
+
+
+def target_label(target: str | None) -> str:
+    """The report's target: a known artery in its usual spelling ("rcca" -> "RCCA"), any
+    other label as given, "unknown" when there is none."""
+    if not target:
+        return "unknown"
+    known = {t.upper(): t for t in TARGETS}
+    return known.get(target.strip().upper(), target.strip())
 
 
 def _beside(source: Path, file_name: str) -> Path | None:
