@@ -50,3 +50,15 @@ def _background_work(request: pytest.FixtureRequest) -> None:
     for name in BACKGROUND:
         if name in wanted:
             request.getfixturevalue(name)
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """The modules with a test that waits on background work run last (whole, in their
+    order): by then that work is done or nearly, so the suite does not sit waiting on it
+    while other tests could run."""
+    waiting = {item.module for item in items  # type: ignore[attr-defined]
+               if BACKGROUND_FIXTURES & set(getattr(item, "fixturenames", ()))}
+    items.sort(key=lambda item: getattr(item, "module", None) in waiting)
+
+
+BACKGROUND_FIXTURES = set(BACKGROUND)
