@@ -18,7 +18,7 @@ import pytest
 from lumenforce.analysis.config import load_trial_config
 from lumenforce.analysis.run import analyze_video
 from lumenforce.batch.chunks import PROGRESS_TOPIC
-from lumenforce.batch.runner import StudyRun, run_study
+from lumenforce.batch.runner import StudyRun, local_cluster, run_study
 from lumenforce.batch.state import STATE_FOLDER
 from lumenforce.batch.study import StudyError, load_study
 
@@ -37,8 +37,7 @@ OVERRIDES = {"guidewire": {"profile": "standard-035"}}
 def cluster() -> Iterator[object]:
     """A local cluster of 2 worker processes with one thread each, as batch starts by
     default (shared by the tests of this module)."""
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                                  dashboard_address=":0") as local:
+    with local_cluster(2, dashboard_address=":0") as local:
         yield local
 
 
@@ -272,3 +271,13 @@ def test_known_targets_are_spelled_as_the_service_spells_them():
 
     assert [target_label(t) for t in ("rcca", " Lsa ", "aorta", None, "")] == [
         "RCCA", "LSA", "aorta", "unknown", "unknown"]
+
+
+def test_the_local_workers_keep_glibcs_adaptive_mmap_threshold(cluster):
+    """Dask's MALLOC_TRIM_THRESHOLD_ is not set in batch's workers (runner.WORKER_DASK_CONFIG:
+    with it, each frame-sized array is mapped and zeroed afresh, 20-25 % slower)."""
+    def trim_threshold() -> str | None:
+        return os.environ.get("MALLOC_TRIM_THRESHOLD_")
+
+    with distributed.Client(cluster.scheduler_address) as client:  # type: ignore[attr-defined]
+        assert set(client.run(trim_threshold).values()) == {None}

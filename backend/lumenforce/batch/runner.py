@@ -123,16 +123,32 @@ def check_workers(client: Any) -> None:
                          "same version on every worker")
 
 
+WORKER_DASK_CONFIG = {"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}
+"""Dask's default MALLOC_TRIM_THRESHOLD_ (64 kB) turns off glibc's adaptive mmap threshold,
+so every frame-sized array is mapped and zeroed afresh: a worker analysed 20-25 % slower
+with it (a trial of 868 frames: 33 s against 26.5 s without, and 25 s in a plain process).
+Unset (null) for our workers; a cluster started elsewhere can say the same in its config."""
+
+
+def local_cluster(workers: int | None = None, dashboard_address: str = ":8787") -> Any:
+    """A Dask LocalCluster for batch: `workers` processes (default one per core) of one
+    thread each, with WORKER_DASK_CONFIG."""
+    import dask
+    from distributed import LocalCluster
+
+    with dask.config.set(WORKER_DASK_CONFIG):
+        return LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1,
+                            processes=True, dashboard_address=dashboard_address)
+
+
 def _client(scheduler: str | None, workers: int | None, stack: ExitStack) -> Any:
-    """A Dask client of the scheduler, or of a new local cluster (processes, one thread
-    each): workers, default one per core."""
-    from distributed import Client, LocalCluster
+    """A Dask client of the scheduler, or of a new local cluster."""
+    from distributed import Client
 
     try:
         if scheduler is not None:
             return stack.enter_context(Client(scheduler, timeout="30s"))
-        cluster = stack.enter_context(LocalCluster(
-            n_workers=workers or os.cpu_count() or 1, threads_per_worker=1, processes=True))
+        cluster = stack.enter_context(local_cluster(workers))
         return stack.enter_context(Client(cluster))
     except (OSError, TimeoutError) as exc:
         where = scheduler or "a local cluster"

@@ -91,12 +91,9 @@ def _study(folder: Path, trial: Path, names: list[str], chunk_frames: int, warmu
 
 def _batch(study: Path, out: Path, workers: int) -> float:
     """Seconds of `batch` of the study on a started local cluster of `workers`."""
-    from distributed import LocalCluster
+    from ..batch.runner import local_cluster, run_study
 
-    from ..batch.runner import run_study
-
-    with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                      dashboard_address=":0") as cluster:
+    with local_cluster(workers, dashboard_address=":0") as cluster:
         t0 = time.perf_counter()
         run = run_study(study, out, scheduler=cluster.scheduler_address,
                         echo=lambda _m: None, show_progress=False)
