@@ -281,3 +281,13 @@ def test_the_local_workers_keep_glibcs_adaptive_mmap_threshold(cluster):
 
     with distributed.Client(cluster.scheduler_address) as client:  # type: ignore[attr-defined]
         assert set(client.run(trim_threshold).values()) == {None}
+
+
+def test_a_second_run_into_the_same_folder_is_refused_while_one_runs(tmp_path):
+    from lumenforce.batch.state import OutputInUse, output_lock
+
+    with output_lock(tmp_path), pytest.raises(OutputInUse, match=f"pid {os.getpid()}"):
+        with output_lock(tmp_path):
+            pass
+    with output_lock(tmp_path):  # released: the next run takes it
+        pass

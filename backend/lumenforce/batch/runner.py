@@ -22,7 +22,14 @@ from ..analysis.video import open_frames
 from ..errors import LumenForceError
 from .chunks import PROGRESS_TOPIC, Chunk, plan_chunks
 from .report import TrialOutcome, write_study_report
-from .state import fingerprint, read_json, read_pickle, trial_state_dir, write_json
+from .state import (
+    fingerprint,
+    output_lock,
+    read_json,
+    read_pickle,
+    trial_state_dir,
+    write_json,
+)
 from .study import REPORT_FOLDER, Study, StudyTrial, load_study, resolve_trial, target_label
 from .tasks import DONE_FILE, PLAN_FILE, chunk_file, finish_trial, run_chunk
 
@@ -167,6 +174,12 @@ def run_study(study_path: str | Path, out_dir: str | Path, scheduler: str | None
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise BatchError(f"--out {out}: cannot be created ({exc.strerror or exc})") from None
+    with output_lock(out):
+        return _run_locked(study, out, scheduler, workers, echo, show_progress)
+
+
+def _run_locked(study: Study, out: Path, scheduler: str | None, workers: int | None,
+                echo: Callable[[str], None], show_progress: bool) -> StudyRun:
     run = StudyRun([])
     outcomes: dict[int, TrialOutcome] = {}
     plans: dict[int, TrialPlan] = {}

@@ -4,17 +4,21 @@ to a temporary name and renamed, so a killed run leaves whole files or none."""
 
 from __future__ import annotations
 
+import fcntl
 import hashlib
 import json
 import os
 import pickle
 import shutil
 import tempfile
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
 from .. import __version__
 from ..analysis.config import TrialConfig
+from ..errors import LumenForceError
 from .study import StudyTrial
 
 STATE_FOLDER = ".batch"
@@ -124,3 +128,31 @@ def replace_folder(staging: Path, target: Path) -> None:
     os.replace(staging, target)
     if old.exists():
         shutil.rmtree(old)
+
+
+class OutputInUse(LumenForceError):
+    """Another `lumenforce batch` is writing into the same output folder."""
+
+
+@contextmanager
+def output_lock(out_dir: Path) -> Iterator[None]:
+    """Hold DIR for this run (an OS lock on DIR/.batch/batch.lock, released when the process
+    ends, killed or not): two runs into one DIR would redo and overwrite each other's work."""
+    path = out_dir / STATE_FOLDER / "batch.lock"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "a+", encoding="utf-8") as fh:
+        try:
+            fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            fh.seek(0)
+            holder = fh.read().strip() or "?"
+            raise OutputInUse(f"--out {out_dir} is in use by another lumenforce batch (pid "
+                              f"{holder}); wait for it to end or give another folder") from None
+        fh.seek(0)
+        fh.truncate()
+        fh.write(str(os.getpid()))
+        fh.flush()
+        try:
+            yield
+        finally:
+            fcntl.flock(fh.fileno(), fcntl.LOCK_UN)

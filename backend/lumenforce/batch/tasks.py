@@ -76,5 +76,8 @@ def finish_trial(trial: StudyTrial, chunks: list[Chunk], fingerprint: str, out_d
         tally.write_results(staging, first.fps, extra, first.boundary_mm)
         replace_folder(staging, out / trial.name)
         outcome["metrics"] = trial_metrics(out / trial.name, trial.resultant)
+    elif (out / trial.name).exists():  # not replaced: say that it is not this run's result
+        outcome["error"] = (f"{failure} ({out / trial.name} still holds the outputs of an "
+                            "earlier run with other inputs or settings)")
     write_json(state / DONE_FILE, outcome)
     return outcome
