@@ -291,3 +291,18 @@ def test_a_second_run_into_the_same_folder_is_refused_while_one_runs(tmp_path):
             pass
     with output_lock(tmp_path):  # released: the next run takes it
         pass
+
+
+def test_a_damaged_kept_chunk_fails_its_trial_once_and_is_redone(first_run, tmp_path, cluster):
+    study, first_out, _first = first_run
+    out = tmp_path / "out"
+    shutil.copytree(first_out, out)
+    state = out / STATE_FOLDER / "long"
+    (state / "done.json").unlink()
+    (state / "chunk_00002.pkl").write_bytes(b"half a pickle")
+    damaged = _run(study, out, cluster)
+    long = next(o for o in damaged.outcomes if o.name == "long")
+    assert long.status == "failed" and "chunk 2's result is missing or damaged" in long.error
+    redone = _run(study, out, cluster)
+    assert redone.computed_chunks == 1 and [o.status for o in redone.outcomes] == ["done"] * 4
+    same_outputs(first_out / "long", out / "long")

@@ -26,12 +26,11 @@ from .state import (
     fingerprint,
     output_lock,
     read_json,
-    read_pickle,
     trial_state_dir,
     write_json,
 )
 from .study import REPORT_FOLDER, Study, StudyTrial, load_study, resolve_trial, target_label
-from .tasks import DONE_FILE, PLAN_FILE, chunk_file, finish_trial, run_chunk
+from .tasks import DONE_FILE, PLAN_FILE, chunk_file, chunk_note, finish_trial, run_chunk
 
 
 class BatchError(LumenForceError):
@@ -99,8 +98,9 @@ def plan_trial(study: Study, k: int, out_dir: Path) -> TrialPlan | dict[str, Any
 def _kept(state: Path, chunk: Chunk) -> bool:
     """Whether an earlier run kept this chunk whole and without a failure (a failed chunk is
     tried again: its cause may have been mended)."""
-    result = read_pickle(chunk_file(state, chunk.index))
-    return result is not None and result.failure is None
+    note = read_json(chunk_note(state, chunk.index))
+    return (isinstance(note, dict) and note.get("failure") is None
+            and chunk_file(state, chunk.index).is_file())
 
 
 def _failed(name: str, target: str | None, guidewire: str | None, error: str) -> TrialOutcome:
@@ -126,8 +126,8 @@ def check_workers(client: Any) -> None:
     if other:
         shown = ", ".join(f"{w} ({'no lumenforce' if v is None else v})"
                           for w, v in sorted(other.items()))
-        raise BatchError(f"workers without LumenForce {__version__}: {shown}; install the "
-                         "same version on every worker")
+        raise BatchError(f"workers not running LumenForce {__version__}: {shown}; install "
+                         "the same version on every worker")
 
 
 WORKER_DASK_CONFIG = {"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}

@@ -24,6 +24,12 @@ def chunk_file(state_dir: Path, index: int) -> Path:
     return state_dir / f"chunk_{index:05d}.pkl"
 
 
+def chunk_note(state_dir: Path, index: int) -> Path:
+    """The chunk's small note (frames, failure), written after its result: a rerun reads
+    these, not every kept result."""
+    return state_dir / f"chunk_{index:05d}.json"
+
+
 def _reporter(trial: str, index: int) -> Callable[[int], None] | None:
     """A function sending a chunk's frame count to the client's progress bar (None outside
     a Dask worker)."""
@@ -40,8 +46,11 @@ def _reporter(trial: str, index: int) -> Callable[[int], None] | None:
 def run_chunk(trial: StudyTrial, chunk: Chunk, out_dir: str) -> dict[str, Any]:
     """Analyse a chunk and keep it (the chunk task); returns its frame count and failure."""
     result = analyze_chunk(trial, chunk, _reporter(trial.name, chunk.index))
-    write_pickle(chunk_file(trial_state_dir(Path(out_dir), trial.name), chunk.index), result)
-    return {"chunk": chunk.index, "frames": result.tally.frames, "failure": result.failure}
+    state = trial_state_dir(Path(out_dir), trial.name)
+    write_pickle(chunk_file(state, chunk.index), result)
+    note = {"chunk": chunk.index, "frames": result.tally.frames, "failure": result.failure}
+    write_json(chunk_note(state, chunk.index), note)
+    return note
 
 
 def finish_trial(trial: StudyTrial, chunks: list[Chunk], fingerprint: str, out_dir: str,
@@ -53,8 +62,10 @@ def finish_trial(trial: StudyTrial, chunks: list[Chunk], fingerprint: str, out_d
     results: list[ChunkResult] = []
     for chunk in chunks:
         result = read_pickle(chunk_file(state, chunk.index))
-        if result is None:
-            raise RuntimeError(f"{trial.name}: chunk {chunk.index} was not kept")
+        if result is None:  # lost or damaged since: the next run analyses it again
+            chunk_note(state, chunk.index).unlink(missing_ok=True)
+            raise RuntimeError(f"{trial.name}: chunk {chunk.index}'s result is missing or "
+                               "damaged; the next run analyses it again")
         results.append(result)
     tally, failure = stitch(results)
     first = results[0]
