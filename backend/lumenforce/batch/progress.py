@@ -44,11 +44,6 @@ class BatchProgress:
     def trial_done(self) -> None:
         self._progress.advance(self._trials)
 
-    @property
-    def frames_done(self) -> int:
-        with self._lock:
-            return self._kept + sum(self._chunks.values())
-
     def __enter__(self) -> BatchProgress:
         self._progress.start()
         return self
