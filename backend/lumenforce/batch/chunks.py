@@ -137,7 +137,8 @@ def stitch(results: list[ChunkResult]) -> tuple[TrialTally, str | None]:
         taken: set[int] = set()
         for (local, known), _n in votes.most_common():
             if local not in mapping and known not in taken:
-                mapping[local], taken = known, taken | {known}
+                mapping[local] = known
+                taken.add(known)
         rows = []
         for row in tally.contact_rows:
             local = int(row["contact_id"])
@@ -146,8 +147,7 @@ def stitch(results: list[ChunkResult]) -> tuple[TrialTally, str | None]:
                 next_id += 1
             rows.append({**row, "contact_id": mapping[local]})
         part = TrialTally(tally.frame_rows, rows, tally.per_frame, tally.statuses)
-        whole.extend(part)
-        next_id = max([next_id, *(r["contact_id"] + 1 for r in rows)])
+        whole.extend(part)  # every id is an earlier one or was just given: next_id is free
         if result.failure is not None:
             return whole, result.failure
         expected = result.chunk.frames

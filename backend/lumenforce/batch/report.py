@@ -11,8 +11,6 @@ import html
 import io
 import json
 import math
-import os
-import uuid
 from collections import defaultdict
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -34,6 +32,8 @@ from lumenforce.service.storage.metrics import (
     target_report,
 )
 from lumenforce.values import plain
+
+from .state import write_atomic
 
 STATUSES = ("done", "failed")
 UNKNOWN = "unknown"
@@ -137,15 +137,11 @@ def trial_metrics(trial_dir: Path, resultant_csv: Path | None) -> dict[str, Any]
 
 # -- the study ------------------------------------------------------------------------------
 def _write(path: Path, data: str | bytes) -> None:
-    """Write path whole: to a temporary name beside it, then an atomic rename."""
-    tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:12]}.tmp")
+    """Write path whole (state.write_atomic); OutputError naming it when it cannot be."""
     try:
-        tmp.write_bytes(data.encode("utf-8") if isinstance(data, str) else data)
-        os.replace(tmp, path)
+        write_atomic(path, data.encode("utf-8") if isinstance(data, str) else data)
     except OSError as exc:
         raise OutputError(f"{path}: cannot write ({exc.strerror or exc})") from None
-    finally:
-        tmp.unlink(missing_ok=True)
 
 
 def _order(label: str, by: str) -> tuple[int, int, str]:

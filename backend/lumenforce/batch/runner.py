@@ -29,7 +29,14 @@ from .state import (
     trial_state_dir,
     write_json,
 )
-from .study import REPORT_FOLDER, Study, StudyTrial, load_study, resolve_trial, target_label
+from .study import (
+    REPORT_FOLDER,
+    Study,
+    StudyTrial,
+    load_study,
+    resolve_trial_config,
+    target_label,
+)
 from .tasks import DONE_FILE, PLAN_FILE, chunk_file, chunk_note, finish_trial, run_chunk
 
 
@@ -73,8 +80,7 @@ def _outcome(data: dict[str, Any]) -> TrialOutcome:
 def plan_trial(study: Study, k: int, out_dir: Path) -> TrialPlan | dict[str, Any]:
     """Trial k's plan, or its kept outcome when an earlier run finished it with the same
     inputs and settings (raises LumenForceError where the trial cannot be used)."""
-    trial = resolve_trial(study, k)
-    config = trial.load_config()
+    trial, config = resolve_trial_config(study, k)
     frames = open_frames(trial.input, trial.fps)
     chunks = plan_chunks(frames.frame_count, study.batch.chunk_frames,
                          study.batch.warmup_frames)
@@ -203,27 +209,25 @@ def _run_locked(study: Study, out: Path, scheduler: str | None, workers: int | N
             check_workers(client)
             run.dashboard_link = client.dashboard_link
             echo(f"Dask dashboard: {client.dashboard_link}")
-            outcomes.update(_run_plans(client, plans, out, run, echo, show_progress, study))
+            outcomes.update(_run_plans(client, plans, out, run, echo, show_progress))
     run.outcomes = [outcomes[k] for k in range(len(study.entries))]
     run.report = write_study_report(run.outcomes, out / REPORT_FOLDER, study.title)
     return run
 
 
 def _run_plans(client: Any, plans: dict[int, TrialPlan], out: Path, run: StudyRun,
-               echo: Callable[[str], None], show_progress: bool, study: Study
-               ) -> dict[int, TrialOutcome]:
+               echo: Callable[[str], None], show_progress: bool) -> dict[int, TrialOutcome]:
     from distributed import as_completed
 
     from .progress import BatchProgress
 
     token = uuid.uuid4().hex[:8]
     finishing: dict[Any, int] = {}
-    frames_total = sum(p.frames for p in plans.values() if p.frames is not None) \
-        if all(p.frames is not None for p in plans.values()) else None
-    kept = {(p.trial.name, c.index): (c.frames or 0) for p in plans.values()
-            for c in p.chunks if c not in p.missing}
+    counts = [p.frames for p in plans.values()]
+    frames_total = None if None in counts else sum(c for c in counts if c is not None)
+    kept = sum(c.frames or 0 for p in plans.values() for c in p.chunks if c not in p.missing)
     outcomes: dict[int, TrialOutcome] = {}
-    with BatchProgress(len(plans), frames_total, sum(kept.values()), show_progress) as bar:
+    with BatchProgress(len(plans), frames_total, kept, show_progress) as bar:
         client.subscribe_topic(PROGRESS_TOPIC, lambda event: bar.chunk_frames(
             (event[1]["trial"], event[1]["chunk"]), event[1]["frames"]))
         for k, plan in plans.items():
@@ -236,11 +240,11 @@ def _run_plans(client: Any, plans: dict[int, TrialPlan], out: Path, run: StudyRu
             finishing[future] = k
         for future in as_completed(list(finishing)):
             k = finishing[future]
-            name = study.names[k]
+            trial = plans[k].trial
+            name = trial.name
             try:
                 data = future.result()
             except Exception as exc:  # noqa: BLE001 - a task's crash fails only its trial
-                trial = plans[k].trial
                 outcomes[k] = _failed(name, trial.target, trial.guidewire,
                                       f"{type(exc).__name__}: {exc}")
             else:

@@ -207,6 +207,11 @@ def _resolved_overrides(overrides: dict[str, dict[str, Any]], folder: Path
 
 def resolve_trial(study: Study, k: int) -> StudyTrial:
     """Trial k with its settings checked (TrialConfigError/LumenForceError naming the cause)."""
+    return resolve_trial_config(study, k)[0]
+
+
+def resolve_trial_config(study: Study, k: int) -> tuple[StudyTrial, TrialConfig]:
+    """Trial k and its validated config (see resolve_trial)."""
     entry, name = study.entries[k], study.names[k]
     assert entry.input is not None  # checked by TrialEntry
     source = (study.folder / Path(entry.input).expanduser()).resolve()
@@ -244,7 +249,7 @@ def resolve_trial(study: Study, k: int) -> StudyTrial:
     if entry.resultant and (resultant is None or not resultant.is_file()):
         raise LumenForceError(f"{name}: resultant {resultant}: no such file")
     return StudyTrial(name, source, data, config_dir, config_source, entry.fps, trial.target,
-                      guidewire, resultant)
+                      guidewire, resultant), config
 
 
 def target_label(target: str | None) -> str:
