@@ -458,12 +458,15 @@ def test_a_stopped_trial_replays_its_overlay_images_and_chart(dashboard, service
     page.wait_for_timeout(300)  # two animation frames: the first frame drawn (then compared)
     before = canvas.screenshot()
     scrub = by_id(page, "replay-scrub")
-    scrub.focus()
-    page.keyboard.press("End")  # the slider to the last frame
+    scrub.press("End")  # the slider to the last frame (focused and pressed in one action)
     last = replay["frames"][-1]["frame"]
     deadline = time.monotonic() + 30.0  # a loaded CI machine's browser took over 10 s once
+    resend = time.monotonic() + 3.0
     while panel.get_attribute("data-frame") != str(last):
         assert time.monotonic() < deadline, panel.get_attribute("data-frame")
+        if time.monotonic() > resend:  # a key lost under load (the slider stayed put): again
+            scrub.press("End")
+            resend = time.monotonic() + 3.0
         page.wait_for_timeout(50)  # polling with a deadline
     assert f"frame {last}" in by_id(page, "replay-time").inner_text()
     page.wait_for_timeout(300)  # the scrubbed frame drawn
